@@ -325,7 +325,9 @@ impl Inertia {
         out.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * m));
         out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-c * m));
         out.fixed_view_mut::<3, 3>(3, 0).copy_from(&(c * m));
-        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&(self.inertia_com - c * c * m));
+        let rot = self.inertia_com - c * c * m;
+        // Exactly symmetric, whatever the rounding of the products above.
+        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&((rot + rot.transpose()) * 0.5));
         out
     }
 
