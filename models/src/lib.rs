@@ -29,6 +29,8 @@
 //! assert!((data.nle[2] - model.total_mass() * 9.81).abs() < 1e-9);
 //! ```
 #![warn(missing_docs)]
+// Library code handles errors; tests may unwrap.
+#![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 mod algorithms;
 mod data;

@@ -218,7 +218,9 @@ fn resolve(model: &Model, spec: &RobotSpec, file: &str) -> Result<RobotIndices> 
             ids.wheel.len()
         )));
     }
-    if !(spec.wheel_radius_m > 0.0) || !(spec.arm_span_m > 0.0) {
+    if spec.wheel_radius_m.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        || spec.arm_span_m.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+    {
         return Err(err("wheel_radius_m and arm_span_m must be positive".to_string()));
     }
     for (pose_name, pose) in &spec.poses {

@@ -203,7 +203,7 @@ fn jdot_v_matches_the_finite_difference_of_j_v_along_the_motion() {
             let plus = jv_at(&mut data, &stepped(&model, &q, &v, h));
             let minus = jv_at(&mut data, &stepped(&model, &q, &v, -h));
             for f in 0..model.frames().len() {
-                let fd = (&plus[f] - &minus[f]) / (2.0 * h);
+                let fd = (plus[f] - minus[f]) / (2.0 * h);
                 let err = (fd - jdv[f]).amax();
                 assert!(err < 1e-5, "{name} frame {}: |Jdot v - FD| = {err:e}", model.frames()[f].name);
             }
