@@ -52,5 +52,5 @@ pub use ik::{from_k, to_k, ArmIk, IkSettings};
 pub use model::{
     Body, Collision, Frame, FrameKind, Geometry, Joint, JointKind, JointLimits, Model, STANDARD_GRAVITY,
 };
-pub use robot::{Groups, Pose, Robot, RobotIndices, RobotSpec, Wheels, WQM_TOML, WQM_URDF};
+pub use robot::{Groups, PdGains, Pose, Robot, RobotIndices, RobotSpec, Wheels, WQM_TOML, WQM_URDF};
 pub use spatial::{Force, Inertia, Motion, SE3};

@@ -38,6 +38,46 @@ pub struct RobotSpec {
     /// Named configurations.
     #[serde(default)]
     pub poses: BTreeMap<String, Pose>,
+    /// Joint PD gains (absent: the robot has no default gains).
+    #[serde(default)]
+    pub pd: Option<PdGains>,
+}
+
+/// Joint PD gains by group: `tau = kp (q* - q) - kd qdot` for legs and arm,
+/// `tau = kd (qdot* - qdot)` for wheels (legged_gym's convention for wheeled quadrupeds).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdGains {
+    /// Leg stiffness, N m/rad (every leg joint).
+    pub leg_kp: f64,
+    /// Leg damping, N m s/rad.
+    pub leg_kd: f64,
+    /// Wheel velocity gain, N m s/rad.
+    pub wheel_kd: f64,
+    /// Arm stiffness per arm joint (group order), N m/rad.
+    pub arm_kp: Vec<f64>,
+    /// Arm damping per arm joint (group order), N m s/rad.
+    pub arm_kd: Vec<f64>,
+}
+
+impl PdGains {
+    /// Per-joint `(kp, kd)` in model joint order (wheels have kp = 0).
+    pub fn per_joint(&self, model: &Model, ids: &RobotIndices) -> (Vec<f64>, Vec<f64>) {
+        let n = model.joints().len();
+        let (mut kp, mut kd) = (vec![0.0; n], vec![0.0; n]);
+        for &j in &ids.leg {
+            kp[j] = self.leg_kp;
+            kd[j] = self.leg_kd;
+        }
+        for &j in &ids.wheel {
+            kd[j] = self.wheel_kd;
+        }
+        for (k, &j) in ids.arm.iter().enumerate() {
+            kp[j] = self.arm_kp[k];
+            kd[j] = self.arm_kd[k];
+        }
+        (kp, kd)
+    }
 }
 
 /// Joint groups; together they list every joint of the model exactly once.
@@ -237,6 +277,20 @@ fn resolve(model: &Model, spec: &RobotSpec, file: &str) -> Result<RobotIndices> 
             if !ids.wheel.contains(&model.joint_id(&j.name)?) && !pose.joints.contains_key(&j.name) {
                 return Err(err(format!("poses.{pose_name} does not give joint '{}' (only wheels may be omitted)", j.name)));
             }
+        }
+    }
+    if let Some(pd) = &spec.pd {
+        if pd.arm_kp.len() != ids.arm.len() || pd.arm_kd.len() != ids.arm.len() {
+            return Err(err(format!(
+                "pd.arm_kp and pd.arm_kd need {} entries (one per arm joint), got {} and {}",
+                ids.arm.len(),
+                pd.arm_kp.len(),
+                pd.arm_kd.len()
+            )));
+        }
+        let all = [pd.leg_kp, pd.leg_kd, pd.wheel_kd].into_iter().chain(pd.arm_kp.iter().copied()).chain(pd.arm_kd.iter().copied());
+        if all.into_iter().any(|g| !g.is_finite() || g < 0.0) {
+            return Err(err("pd gains must be finite and non-negative".to_string()));
         }
     }
     let non_wheel = (0..model.joints().len()).filter(|j| !ids.wheel.contains(j)).collect();
