@@ -13,3 +13,4 @@
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 pub mod model_cmd;
+pub mod sim_cmd;

@@ -127,3 +127,40 @@ fn a_user_urdf_without_description_loads_with_its_joints() {
     let (ok, _, err) = wqm(&["model", "info", "--urdf", "/nonexistent/robot.urdf"]);
     assert!(!ok && err.contains("/nonexistent/robot.urdf"), "{err}");
 }
+
+#[test]
+fn sim_run_writes_the_documented_columns_and_the_same_bytes_twice() {
+    let dir = std::env::temp_dir().join(format!("wqm-sim-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
+    for path in [&a, &b] {
+        let (ok, _, err) = wqm(&["sim", "run", "--seconds", "0.2", "--terrain", "rough", "--seed", "3", "--out", path.to_str().unwrap()]);
+        assert!(ok, "{err}");
+        assert!(err.contains("real-time factor"), "{err}");
+    }
+    let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(ta, tb, "two runs with the same arguments differ");
+    let text = String::from_utf8(ta).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&header[..8], &["t_s", "base_x_m", "base_y_m", "base_z_m", "base_qx", "base_qy", "base_qz", "base_qw"]);
+    assert_eq!(header[8], "q_LF_HAA_rad");
+    assert_eq!(header[29], "q_arm_j6_rad");
+    assert_eq!(header[30], "fz_LF_wheel_center_n");
+    assert_eq!(header.len(), 8 + 22 + 4);
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 100, "one row per 2 ms physics step");
+    let last = rows.last().unwrap();
+    assert!((last[3] - 0.51).abs() < 0.02, "base height {}", last[3]);
+    let fz: f64 = last[30..34].iter().sum();
+    assert!((fz - 55.9175 * 9.81).abs() < 0.1 * 55.9175 * 9.81, "wheels carry the weight: {fz}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sim_run_refuses_unknown_poses_and_terrains() {
+    let (ok, _, err) = wqm(&["sim", "run", "--seconds", "0.01", "--pose", "sit"]);
+    assert!(!ok && err.contains("stand") && err.contains("stow"), "{err}");
+    let (ok, _, err) = wqm(&["sim", "run", "--seconds", "0.01", "--terrain", "lava"]);
+    assert!(!ok && err.contains("flat, rough"), "{err}");
+}

@@ -1,1 +1,99 @@
-fn main() {}
+//! One physics step of the standing wqm robot (four wheel contacts, joint PD at the physics
+//! rate), and the same step with the knobs that decide its cost. Run:
+//! `cargo bench -p wqm-sim --bench sim_step`.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use std::hint::black_box;
+use wqm_models::Robot;
+use wqm_sim::*;
+
+struct Stand {
+    sim: Sim,
+    pd: JointPd,
+    q_target: Vec<f64>,
+    ff: Vec<f64>,
+    tau: Vec<f64>,
+    zero: Vec<f64>,
+    q: nalgebra::DVector<f64>,
+    v: nalgebra::DVector<f64>,
+    qj: Vec<f64>,
+    vj: Vec<f64>,
+}
+
+impl Stand {
+    fn new(robot: &Robot, settings: SimSettings, height: f64) -> Self {
+        let mut sim = Sim::new(robot, settings, Terrain::Flat).expect("sim");
+        let mut target = robot.pose_q("stand").expect("stand");
+        let ff = if height > 0.0 { vec![0.0; 22] } else { standing_feedforward(robot, &target).expect("ff") };
+        target[2] += height;
+        sim.set_state(&target, &nalgebra::DVector::zeros(robot.model.nv())).expect("state");
+        let mut pd = JointPd::from_robot(robot).expect("gains");
+        pd.hold_wheels(robot, 20.0);
+        let q_target = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
+        let (q, v) = sim.state();
+        Self { sim, pd, q_target, ff, tau: vec![0.0; 22], zero: vec![0.0; 22], q, v, qj: vec![0.0; 22], vj: vec![0.0; 22] }
+    }
+
+    fn step(&mut self) {
+        self.sim.state_into(&mut self.q, &mut self.v);
+        for (k, j) in self.sim.model().joints().iter().enumerate() {
+            self.qj[k] = self.q[j.idx_q];
+            self.vj[k] = self.v[j.idx_v];
+        }
+        self.pd.torques(&self.qj, &self.vj, &self.q_target, &self.zero, Some(&self.ff), &mut self.tau);
+        self.sim.step(&self.tau).expect("step");
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let robot = Robot::wqm().expect("robot");
+    let mut stand = Stand::new(&robot, SimSettings::default(), 0.0);
+    // Settle on the ground first so that the measured steps all have four contacts.
+    for _ in 0..500 {
+        stand.step();
+    }
+    assert!(stand.sim.readout().wheel_contact.iter().all(|c| *c));
+    c.bench_function("step_standing", |b| b.iter(|| black_box(stand.step())));
+
+    let mut group = c.benchmark_group("step_standing_solver_iterations");
+    for iters in [1usize, 2, 4, 8] {
+        let settings = SimSettings { solver_iterations: iters, ..SimSettings::default() };
+        let mut s = Stand::new(&robot, settings, 0.0);
+        for _ in 0..500 {
+            s.step();
+        }
+        group.bench_with_input(BenchmarkId::from_parameter(iters), &iters, |b, _| b.iter(|| black_box(s.step())));
+    }
+    group.finish();
+
+    let mut frictionless = Stand::new(&robot, SimSettings { joint_dynamics: false, ..SimSettings::default() }, 0.0);
+    for _ in 0..500 {
+        frictionless.step();
+    }
+    c.bench_function("step_standing_without_joint_damping_and_friction", |b| b.iter(|| black_box(frictionless.step())));
+
+    let mut cyl = Stand::new(&robot, SimSettings { wheel_shape: WheelShape::Cylinder, ..SimSettings::default() }, 0.0);
+    for _ in 0..500 {
+        cyl.step();
+    }
+    c.bench_function("step_standing_cylinder_wheels", |b| b.iter(|| black_box(cyl.step())));
+
+    // Without contacts: the multibody dynamics alone. Re-placed every 1000 steps so it never lands.
+    let mut air = Stand::new(&robot, SimSettings::default(), 50.0);
+    let start = robot.pose_q("stand").expect("stand");
+    let mut n = 0usize;
+    c.bench_function("step_in_the_air", |b| {
+        b.iter(|| {
+            n += 1;
+            if n % 1000 == 0 {
+                let mut q = start.clone();
+                q[2] += 50.0;
+                air.sim.set_state(&q, &nalgebra::DVector::zeros(robot.model.nv())).expect("state");
+            }
+            black_box(air.step())
+        })
+    });
+}
+
+criterion_group!(sim_step, benches);
+criterion_main!(sim_step);

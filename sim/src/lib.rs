@@ -79,8 +79,9 @@ pub struct SimSettings {
     /// Physics step, s (default 0.002: 500 Hz, four steps per 125 Hz control tick, ten per 50 Hz
     /// policy step).
     pub dt_s: f64,
-    /// Rapier solver iterations per step (default 4: the contact-force error at rest is below
-    /// 0.1 % of the weight; more iterations cost time linearly without visible gain).
+    /// Rapier solver iterations per step, which Rapier runs as substeps of `dt_s` (default 2).
+    /// Each costs about 0.12 ms for this 28-dof multibody whether or not there are contacts;
+    /// 1 rolls 11 % slower than omega r, 2 within 2.5 %, 4 within 0.6 % (see the rolling test).
     pub solver_iterations: usize,
     /// Wheel collider shape (default ball).
     pub wheel_shape: WheelShape,
@@ -102,7 +103,7 @@ impl Default for SimSettings {
     fn default() -> Self {
         Self {
             dt_s: 0.002,
-            solver_iterations: 4,
+            solver_iterations: 2,
             wheel_shape: WheelShape::Ball,
             wheel_friction: 0.6,
             body_friction: 0.2,
@@ -176,8 +177,9 @@ pub struct Readout {
     pub base_angular_velocity: Vector3<f64>,
     /// Per wheel (wheel group order): in contact with the ground.
     pub wheel_contact: Vec<bool>,
-    /// Per wheel: contact force from the ground on the wheel, world frame, N.
-    pub wheel_force_n: Vec<Vector3<f64>>,
+    /// Per wheel: normal contact force from the ground on the wheel, world frame, N (the
+    /// friction part is not included: Rapier reports it in per-point tangent bases only).
+    pub wheel_normal_force_n: Vec<Vector3<f64>>,
     /// Placement of the EE frame in the world.
     pub world_from_ee: SE3,
     /// Joint torques applied in the last step (after clipping), model joint order, N m.
@@ -678,7 +680,7 @@ impl Sim {
         })
     }
 
-    /// Ground contact force on each wheel (world frame, N) and whether it is in contact.
+    /// Normal ground contact force on each wheel (world frame, N) and whether it is in contact.
     pub fn wheel_contacts(&self) -> (Vec<bool>, Vec<Vector3<f64>>) {
         let dt = self.settings.dt_s;
         self.wheel_colliders
@@ -703,7 +705,7 @@ impl Sim {
         let base = base_placement(&q);
         let g_dir = self.model.gravity.normalize();
         let projected_gravity = base.rotation.transpose() * g_dir;
-        let (wheel_contact, wheel_force_n) = self.wheel_contacts();
+        let (wheel_contact, wheel_normal_force_n) = self.wheel_contacts();
         let ee = &self.model.frames()[self.ee_frame];
         let world_from_ee = match self.world.bodies.get(self.bodies[ee.body]) {
             Some(rb) => {
@@ -735,7 +737,7 @@ impl Sim {
             v,
             projected_gravity,
             wheel_contact,
-            wheel_force_n,
+            wheel_normal_force_n,
             world_from_ee,
             tau_nm: self.tau.clone(),
             base_collision,

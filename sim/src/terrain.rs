@@ -11,8 +11,9 @@ use serde::{Deserialize, Serialize};
 pub enum Terrain {
     /// A flat plane at z = 0.
     Flat,
-    /// Random rough terrain: heights uniform in `[-amplitude_m, amplitude_m]` on a grid of
-    /// `resolution_m`, smoothed once, flattened within 0.5 m of the origin so the robot starts level.
+    /// Random rough terrain: uniform random heights on a grid of `resolution_m`, smoothed by one
+    /// 3x3 box filter, scaled so that the peak deviation is `amplitude_m`, and faded to flat
+    /// within 0.5 to 1 m of the origin so that the robot starts level.
     Rough {
         /// Peak height deviation, m (e.g. 0.03).
         amplitude_m: f64,
@@ -87,7 +88,7 @@ impl Terrain {
             Terrain::Rough { amplitude_m, seed, .. } => {
                 let mut rng = ChaCha8Rng::seed_from_u64(*seed);
                 let raw: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..=1.0) * amplitude_m).collect();
-                // One 3x3 box filter pass, rescaled back to the amplitude: bumps a few cells wide.
+                // One 3x3 box filter pass (bumps a few cells wide), then scaled to the amplitude.
                 for i in 0..n {
                     for j in 0..n {
                         let (mut sum, mut count) = (0.0, 0.0);
@@ -103,7 +104,13 @@ impl Terrain {
                         let (x, y) = (coord(i), coord(j));
                         let r = (x * x + y * y).sqrt();
                         let fade = ((r - 0.5) / 0.5).clamp(0.0, 1.0);
-                        h[i * n + j] = 2.0 * sum / count * fade;
+                        h[i * n + j] = sum / count * fade;
+                    }
+                }
+                let peak = h.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+                if peak > 0.0 {
+                    for x in &mut h {
+                        *x *= amplitude_m / peak;
                     }
                 }
             }

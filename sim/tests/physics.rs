@@ -100,7 +100,7 @@ fn wheel_normal_forces_at_rest_carry_the_weight() {
     let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
     drive(&mut sim, &robot, "stand", &[0.0; 4], 2.0, |_| {});
     let r = sim.readout();
-    let fz: f64 = r.wheel_force_n.iter().map(|f| f.z).sum();
+    let fz: f64 = r.wheel_normal_force_n.iter().map(|f| f.z).sum();
     let weight = robot.model.total_mass() * 9.81;
     println!("sum of wheel normal forces {fz:.2} N, weight {weight:.2} N");
     assert!((fz - weight).abs() < 0.02 * weight, "{fz} vs {weight}");

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Result;
+use std::io::Write;
+
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use wqm_compare::model_cmd;
 
@@ -22,6 +24,36 @@ enum Command {
     Model {
         #[command(subcommand)]
         command: ModelCommand,
+    },
+    /// The shared physics simulation.
+    Sim {
+        #[command(subcommand)]
+        command: SimCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum SimCommand {
+    /// Hold a named pose with joint PD and log one CSV row per physics step.
+    Run {
+        /// Simulated time, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Named pose to hold (see `wqm model info`).
+        #[arg(long, default_value = "stand")]
+        pose: String,
+        /// Ground: flat or rough.
+        #[arg(long, default_value = "flat")]
+        terrain: String,
+        /// Seed of the rough terrain.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Peak height of the rough terrain, m.
+        #[arg(long, default_value_t = 0.02)]
+        amplitude: f64,
+        /// CSV file to write (t_s, base pose, q_<joint>_rad, fz_<wheel frame>_n).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -69,6 +101,30 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Sim { command: SimCommand::Run { seconds, pose, terrain, seed, amplitude, out } } => {
+            let robot = wqm_models::Robot::wqm()?;
+            let args = wqm_compare::sim_cmd::RunArgs { seconds, pose, terrain, seed, amplitude_m: amplitude };
+            let summary = match &out {
+                Some(path) => {
+                    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+                    let mut w = std::io::BufWriter::new(file);
+                    let s = wqm_compare::sim_cmd::run(&robot, &args, Some(&mut w))?;
+                    w.flush()?;
+                    s
+                }
+                None => wqm_compare::sim_cmd::run(&robot, &args, None)?,
+            };
+            eprintln!(
+                "{} steps, {:.2} s simulated in {:.2} s of stepping: real-time factor {:.1}; base z {:.4} m, drift {:.4} m{}",
+                summary.steps,
+                seconds,
+                summary.wall_s,
+                seconds / summary.wall_s.max(1e-9),
+                summary.final_base_z_m,
+                summary.drift_m,
+                summary.failure.map_or(String::new(), |f| format!("; failure: {f}"))
+            );
+        }
         Command::Model { command } => match command {
             ModelCommand::Info { urdf, json } => {
                 let loaded = model_cmd::load(urdf.as_deref())?;

@@ -1,0 +1,118 @@
+//! Terrain, disturbances and the seed's failure conditions as the simulator reports them.
+
+use nalgebra::DVector;
+use wqm_models::*;
+use wqm_sim::*;
+
+fn hold(sim: &mut Sim, robot: &Robot, seconds: f64) {
+    let target = robot.pose_q("stand").unwrap();
+    let ff = standing_feedforward(robot, &target).unwrap();
+    let mut pd = JointPd::from_robot(robot).unwrap();
+    pd.hold_wheels(robot, 20.0);
+    let qt: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
+    let zero = vec![0.0; qt.len()];
+    let mut tau = vec![0.0; qt.len()];
+    for _ in 0..(seconds / sim.settings().dt_s) as usize {
+        let (q, v) = sim.state();
+        let qj: Vec<f64> = robot.model.joints().iter().map(|j| q[j.idx_q]).collect();
+        let vj: Vec<f64> = robot.model.joints().iter().map(|j| v[j.idx_v]).collect();
+        pd.torques(&qj, &vj, &qt, &zero, Some(&ff), &mut tau);
+        sim.step(&tau).unwrap();
+    }
+}
+
+#[test]
+fn the_robot_stands_on_rough_terrain() {
+    let robot = Robot::wqm().unwrap();
+    let terrain = Terrain::Rough { amplitude_m: 0.03, seed: 11, size_m: 10.0, resolution_m: 0.1 };
+    let mut sim = Sim::new(&robot, SimSettings::default(), terrain).unwrap();
+    hold(&mut sim, &robot, 2.0);
+    let r = sim.readout();
+    assert!(r.failure.is_none(), "{:?}", r.failure);
+    assert!(r.wheel_contact.iter().all(|c| *c));
+}
+
+#[test]
+fn rough_terrain_is_reproducible_per_seed_and_differs_between_seeds() {
+    let grid = |seed| Terrain::Rough { amplitude_m: 0.03, seed, size_m: 4.0, resolution_m: 0.1 }.grid().unwrap().2;
+    assert_eq!(grid(1), grid(1));
+    assert_ne!(grid(1), grid(2));
+    let h = grid(1);
+    let peak = h.iter().cloned().fold(0.0, |a: f64, b| a.max(b.abs()));
+    assert!(peak > 0.005 && peak <= 0.03 + 1e-12, "peak {peak}");
+}
+
+#[test]
+fn a_hard_push_tips_the_robot_and_the_failure_is_reported() {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    sim.add_push(Push { start_s: 0.2, duration_s: 0.3, force_n: [0.0, 2000.0, 0.0], torque_nm: [600.0, 0.0, 0.0] });
+    hold(&mut sim, &robot, 0.1);
+    assert!(sim.readout().failure.is_none());
+    hold(&mut sim, &robot, 1.9);
+    let r = sim.readout();
+    assert!(r.failure.is_some(), "a 2 kN side push for 0.3 s left the robot standing");
+}
+
+#[test]
+fn a_base_on_the_ground_is_too_low_and_in_collision() {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    let mut q = robot.pose_q("stand").unwrap();
+    q[2] = 0.07; // trunk box half height 0.079: the box rests on the ground
+    sim.set_state(&q, &DVector::zeros(robot.model.nv())).unwrap();
+    sim.step(&[0.0; 22]).unwrap();
+    let r = sim.readout();
+    assert_eq!(r.failure, Some(Failure::BaseTooLow));
+    assert!(r.base_collision);
+    // Upside down: tipped, whatever the height.
+    let mut q = robot.pose_q("stand").unwrap();
+    q[2] = 2.0;
+    q[3] = 1.0;
+    q[6] = 0.0;
+    sim.set_state(&q, &DVector::zeros(robot.model.nv())).unwrap();
+    assert_eq!(sim.readout().failure, Some(Failure::Tipped));
+}
+
+#[test]
+fn a_payload_at_the_ee_adds_its_weight_to_the_wheel_loads() {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    sim.set_payload(2.0).unwrap();
+    hold(&mut sim, &robot, 1.5);
+    let fz: f64 = sim.readout().wheel_normal_force_n.iter().map(|f| f.z).sum();
+    let weight = sim.total_mass() * 9.81;
+    assert!((fz - weight).abs() < 0.02 * weight, "{fz} vs {weight}");
+    assert!(sim.set_payload(-1.0).is_err());
+}
+
+#[test]
+fn bad_torques_are_refused_without_stepping() {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    let before = sim.state();
+    let mut tau = vec![0.0; 22];
+    tau[5] = f64::NAN;
+    assert!(matches!(sim.step(&tau), Err(SimError::NotFinite { index: 5, .. })));
+    assert!(matches!(sim.step(&[0.0; 3]), Err(SimError::Dimension { expected: 22, .. })));
+    assert_eq!(sim.state(), before);
+    assert_eq!(sim.time_s(), 0.0);
+    // Out-of-limit torques are clipped to the URDF effort limits.
+    sim.step(&[1e6; 22]).unwrap();
+    let r = sim.readout();
+    for (t, j) in r.tau_nm.iter().zip(robot.model.joints()) {
+        assert_eq!(*t, j.limits.effort);
+    }
+}
+
+#[test]
+fn settings_are_validated_and_unknown_keys_refused() {
+    let robot = Robot::wqm().unwrap();
+    let bad = SimSettings { dt_s: 0.0, ..SimSettings::default() };
+    assert!(matches!(Sim::new(&robot, bad, Terrain::Flat), Err(SimError::Settings(_))));
+    let parsed: std::result::Result<SimSettings, _> = toml::from_str("dt_s = 0.001\nsolver_iters = 3\n");
+    assert!(parsed.unwrap_err().to_string().contains("solver_iters"));
+    let parsed: SimSettings = toml::from_str("dt_s = 0.001\n").unwrap();
+    assert_eq!(parsed.dt_s, 0.001);
+    assert_eq!(parsed.solver_iterations, SimSettings::default().solver_iterations);
+}
