@@ -34,7 +34,8 @@ impl Stand {
         Self { sim, pd, q_target, ff, tau: vec![0.0; 22], zero: vec![0.0; 22], q, v, qj: vec![0.0; 22], vj: vec![0.0; 22] }
     }
 
-    fn step(&mut self) {
+    /// One control-and-physics step; returns the base height so the work cannot be optimised away.
+    fn step(&mut self) -> f64 {
         self.sim.state_into(&mut self.q, &mut self.v);
         for (k, j) in self.sim.model().joints().iter().enumerate() {
             self.qj[k] = self.q[j.idx_q];
@@ -42,6 +43,7 @@ impl Stand {
         }
         self.pd.torques(&self.qj, &self.vj, &self.q_target, &self.zero, Some(&self.ff), &mut self.tau);
         self.sim.step(&self.tau).expect("step");
+        self.q[2]
     }
 }
 
@@ -85,7 +87,7 @@ fn benches(c: &mut Criterion) {
     c.bench_function("step_in_the_air", |b| {
         b.iter(|| {
             n += 1;
-            if n % 1000 == 0 {
+            if n.is_multiple_of(1000) {
                 let mut q = start.clone();
                 q[2] += 50.0;
                 air.sim.set_state(&q, &nalgebra::DVector::zeros(robot.model.nv())).expect("state");

@@ -126,7 +126,7 @@ impl SimSettings {
         if [self.wheel_friction, self.body_friction, self.ground_friction].iter().any(|f| !(*f >= 0.0 && f.is_finite())) {
             return bad("friction coefficients must be finite and non-negative");
         }
-        if !(self.wheel_width_m > 0.0) {
+        if self.wheel_width_m.is_nan() || self.wheel_width_m <= 0.0 {
             return bad("wheel_width_m must be positive");
         }
         Ok(())
@@ -154,7 +154,7 @@ pub struct Push {
 pub enum Failure {
     /// Projected gravity z above -0.1: the trunk is tipped over.
     Tipped,
-    /// Base height below 0.2 m above the nominal terrain height.
+    /// Base height below 0.2 m above the ground under it.
     BaseTooLow,
     /// A trunk collider touches the ground.
     BaseCollision,
@@ -680,6 +680,18 @@ impl Sim {
         })
     }
 
+    /// Height of the ground surface under world `(x, y)`, m, by a vertical ray cast against the
+    /// ground collider as Rapier sees it (valid once the world has been stepped). `None` outside
+    /// the terrain patch.
+    pub fn ground_height_at(&self, x: f64, y: f64) -> Option<f64> {
+        let top = 20.0;
+        // Parry's height-field ray cast misses exactly vertical rays over part of the patch
+        // (parry3d 0.31); a direction tilted by 1e-9 rad hits, 2e-8 m off in x and y.
+        let ray = Ray::new(Vector::new(x, y, top), Vector::new(1e-9, 1e-9, -1.0));
+        let filter = QueryFilter::default().groups(groups_robot());
+        self.world.cast_ray(&ray, 2.0 * top, true, filter).map(|(_, toi)| top - toi)
+    }
+
     /// Normal ground contact force on each wheel (world frame, N) and whether it is in contact.
     pub fn wheel_contacts(&self) -> (Vec<bool>, Vec<Vector3<f64>>) {
         let dt = self.settings.dt_s;
@@ -718,7 +730,8 @@ impl Sim {
         };
         let base_collision = self.touching_ground(&self.base_colliders);
         let ee_collision = self.touching_ground(&self.ee_colliders);
-        let height = q[2] - self.terrain.height(q[0], q[1]);
+        let ground = self.ground_height_at(q[0], q[1]).unwrap_or_else(|| self.terrain.height(q[0], q[1]));
+        let height = q[2] - ground;
         let failure = if projected_gravity.z > -0.1 {
             Some(Failure::Tipped)
         } else if height < 0.2 {

@@ -116,3 +116,31 @@ fn settings_are_validated_and_unknown_keys_refused() {
     assert_eq!(parsed.dt_s, 0.001);
     assert_eq!(parsed.solver_iterations, SimSettings::default().solver_iterations);
 }
+
+#[test]
+fn height_fields_are_where_the_terrain_says_in_world_coordinates() {
+    let robot = Robot::wqm().unwrap();
+    let terrains = [
+        Terrain::Rough { amplitude_m: 0.05, seed: 5, size_m: 6.0, resolution_m: 0.25 },
+        Terrain::Slope { angle_rad: 0.2, size_m: 10.0 },
+        Terrain::Steps { height_m: 0.05, length_m: 0.3, size_m: 10.0 },
+    ];
+    for terrain in terrains {
+        let mut sim = Sim::new(&robot, SimSettings::default(), terrain.clone()).unwrap();
+        sim.step(&[0.0; 22]).unwrap(); // builds the broad phase
+        let (n, size, h) = terrain.grid().unwrap();
+        let coord = |i: usize| -size / 2.0 + size * i as f64 / (n - 1) as f64;
+        // Grid nodes, away from the border: exact heights, and the x/y orientation is checked
+        // because rough terrain is not symmetric.
+        for (i, j) in [(n / 2 + 3, n / 2 - 5), (n / 4, 3 * n / 4), (3 * n / 4, n / 5), (n - 3, 2)] {
+            let (x, y) = (coord(i), coord(j));
+            let got = sim.ground_height_at(x, y).unwrap();
+            assert!((got - h[i * n + j]).abs() < 1e-6, "{terrain:?} at ({x}, {y}): {got} vs {}", h[i * n + j]);
+        }
+        // Between nodes along x on the slope: the analytic height.
+        if let Terrain::Slope { angle_rad, .. } = terrain {
+            let got = sim.ground_height_at(3.013, 0.37).unwrap();
+            assert!((got - (3.013 - 1.0) * angle_rad.tan()).abs() < 1e-6);
+        }
+    }
+}
