@@ -1,10 +1,84 @@
 //! # wqm-policy: learned whole-body policies from ONNX files
 //!
-//! Will own (see the policy/ issue): loading rsl_rl / Isaac Lab / legged_gym exports with
-//! tract-onnx, the observation/action contract of a deploy file checked against the model's
-//! joints by name, and the seed's default contract (o_t in R^81, command c_t in R^12, latent
-//! z in R^32 from 10 frames of history; 18 position and 4 wheel-velocity targets). Training
-//! (the Reward Fusion Module and PPO) comes behind a feature. Depends on `wqm-models` only.
+//! A policy step is
 //!
-//! Nothing is implemented yet: this crate only fixes the place of the policy runner in the workspace.
+//! ```text
+//! o_t = [clip(scale_k * term_k(state))]_k          observation terms of the deploy contract
+//! a_t = actor(o_t, c_t, z_t),  z_t = encoder(history of o)   (one graph or two files)
+//! tau = Kp (a_t s + q_default - q) - Kd qdot   (non-wheel joints, legged_gym's convention)
+//! tau_w = Kd_w (a_w s_w - qdot_w)              (wheels, velocity control)
+//! ```
+//!
+//! [`Network`] loads an ONNX export (rsl_rl, Isaac Lab, legged_gym style; opset 11 to 18; one or
+//! two inputs; fixed or dynamic batch) with tract, optimises it once and runs it at batch 1.
+//! Depends on `wqm-models` only, never on the simulator.
+//!
+//! Not done yet (see the policy/ issue): the deploy contract (observation terms, joint mapping by
+//! name, PD), observation assembly and the controller interface.
 #![warn(missing_docs)]
+#![cfg_attr(not(test), warn(clippy::unwrap_used))]
+
+mod network;
+
+use std::path::{Path, PathBuf};
+
+pub use network::{Network, TensorInfo, TESTED_OPERATORS};
+
+/// Errors of the policy runner.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PolicyError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The bytes are not an ONNX model.
+    #[error("not an ONNX model: {0}")]
+    NotOnnx(String),
+    /// tract cannot run the graph.
+    #[error("tract cannot run this graph ({message}); operators in the graph: {}; tested: {}", operators.join(", "), TESTED_OPERATORS.join(", "))]
+    Unsupported {
+        /// tract's message.
+        message: String,
+        /// The graph's operator types.
+        operators: Vec<String>,
+    },
+    /// A tensor whose shape does not fit.
+    #[error("tensor '{tensor}': {message}")]
+    Shape {
+        /// The tensor.
+        tensor: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A tensor name the network does not have.
+    #[error("unknown tensor '{name}'; valid: {}", valid.join(", "))]
+    UnknownTensor {
+        /// The requested name.
+        name: String,
+        /// The network's tensors.
+        valid: Vec<String>,
+    },
+    /// Inference failed at run time.
+    #[error("inference failed: {0}")]
+    Runtime(String),
+    /// An error about a specific file.
+    #[error("{path}: {source}")]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: Box<PolicyError>,
+    },
+}
+
+impl PolicyError {
+    /// The same error, naming the file it is about.
+    pub fn in_file(self, path: &Path) -> Self {
+        PolicyError::InFile { path: path.to_path_buf(), source: Box::new(self) }
+    }
+}
