@@ -13,4 +13,5 @@
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 pub mod model_cmd;
+pub mod policy_cmd;
 pub mod sim_cmd;

@@ -164,3 +164,52 @@ fn sim_run_refuses_unknown_poses_and_terrains() {
     let (ok, _, err) = wqm(&["sim", "run", "--seconds", "0.01", "--terrain", "lava"]);
     assert!(!ok && err.contains("flat, rough"), "{err}");
 }
+
+fn fixture(name: &str) -> String {
+    format!("{}/../policy/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn policy_eval_writes_one_row_per_sample_matching_onnxruntime() {
+    let data: Value = serde_json::from_str(&std::fs::read_to_string(fixture("rsl_rl.json")).unwrap()).unwrap();
+    let dir = std::env::temp_dir().join(format!("wqm-policy-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let obs: Vec<String> = data["inputs"]["obs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_array().unwrap().iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","))
+        .collect();
+    let (inp, out) = (dir.join("obs.csv"), dir.join("actions.csv"));
+    std::fs::write(&inp, obs.join("\n") + "\n").unwrap();
+    let arg = format!("obs={}", inp.display());
+    let (ok, _, err) = wqm(&["policy", "eval", &fixture("rsl_rl.onnx"), "--input", &arg, "--out", out.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let rows: Vec<Vec<f64>> = text.lines().map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let want = data["outputs"]["actions"].as_array().unwrap();
+    assert_eq!(rows.len(), 5);
+    for (row, w) in rows.iter().zip(want) {
+        for (a, b) in row.iter().zip(w.as_array().unwrap()) {
+            assert!((a - b.as_f64().unwrap()).abs() < 1e-5);
+        }
+    }
+    // A missing input is named with what the network expects.
+    let (ok, _, err) = wqm(&["policy", "eval", &fixture("student.onnx"), "--input", &arg]);
+    assert!(!ok && err.contains("no --input for 'history'") && err.contains("history (700 features)"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn policy_inspect_reports_shapes_opset_and_metadata() {
+    let (ok, out, err) = wqm(&["policy", "inspect", &fixture("rsl_rl.onnx"), "--json"]);
+    assert!(ok, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["opset"], 18);
+    assert_eq!(v["inputs"][0]["name"], "obs");
+    assert_eq!(v["inputs"][0]["dims"][0], "batch");
+    assert_eq!(v["outputs"][0]["features"], 12);
+    assert_eq!(v["metadata"]["policy_dt"], "0.02");
+    let (ok, _, err) = wqm(&["policy", "inspect", &fixture("rsl_rl.json")]);
+    assert!(!ok && err.contains("not an ONNX model"), "{err}");
+}

@@ -25,10 +25,38 @@ enum Command {
         #[command(subcommand)]
         command: ModelCommand,
     },
+    /// ONNX policies: the raw network.
+    Policy {
+        #[command(subcommand)]
+        command: PolicyCommand,
+    },
     /// The shared physics simulation.
     Sim {
         #[command(subcommand)]
         command: SimCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum PolicyCommand {
+    /// Evaluate the network on one row per sample; writes one row per sample of the first output.
+    Eval {
+        /// The ONNX file.
+        file: PathBuf,
+        /// NAME=FILE.csv: the samples of input NAME, comma-separated floats, one row each.
+        #[arg(long = "input", required = true)]
+        inputs: Vec<String>,
+        /// Output CSV (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Inputs, outputs and shapes, opset, operators and metadata of an ONNX file.
+    Inspect {
+        /// The ONNX file.
+        file: PathBuf,
+        /// JSON instead of text.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -101,6 +129,43 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Policy { command: PolicyCommand::Eval { file, inputs, out } } => {
+            let net = wqm_policy::Network::load(&file)?;
+            let mut given = Vec::new();
+            for spec in &inputs {
+                let (name, path) = spec
+                    .split_once('=')
+                    .with_context(|| format!("--input '{spec}' must be NAME=FILE.csv"))?;
+                given.push((name.to_string(), wqm_compare::policy_cmd::read_rows(std::path::Path::new(path))?));
+            }
+            let n = match &out {
+                Some(path) => {
+                    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+                    let mut w = std::io::BufWriter::new(file);
+                    let n = wqm_compare::policy_cmd::eval(&net, &given, &mut w)?;
+                    w.flush()?;
+                    n
+                }
+                None => wqm_compare::policy_cmd::eval(&net, &given, &mut std::io::stdout().lock())?,
+            };
+            eprintln!("{n} samples evaluated");
+        }
+        Command::Policy { command: PolicyCommand::Inspect { file, json } } => {
+            let net = wqm_policy::Network::load(&file)?;
+            if json {
+                let value = serde_json::json!({
+                    "opset": net.opset,
+                    "producer": net.producer,
+                    "operators": net.operators,
+                    "inputs": net.inputs,
+                    "outputs": net.outputs,
+                    "metadata": net.metadata,
+                });
+                println!("{}", serde_json::to_string_pretty(&value)?);
+            } else {
+                print!("{}", wqm_compare::policy_cmd::inspect(&net));
+            }
+        }
         Command::Sim { command: SimCommand::Run { seconds, pose, terrain, seed, amplitude, out } } => {
             let robot = wqm_models::Robot::wqm()?;
             let args = wqm_compare::sim_cmd::RunArgs { seconds, pose, terrain, seed, amplitude_m: amplitude };
