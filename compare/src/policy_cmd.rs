@@ -27,7 +27,7 @@ pub fn read_rows(path: &Path) -> Result<Vec<Vec<f32>>> {
 
 /// Evaluates `net` on the samples given per input name; writes one row per sample of the first
 /// output. Every input of the network must be given, all with the same number of rows.
-pub fn eval(net: &Network, inputs: &[(String, Vec<Vec<f32>>)], out: &mut dyn Write) -> Result<usize> {
+pub fn eval(net: &mut Network, inputs: &[(String, Vec<Vec<f32>>)], out: &mut dyn Write) -> Result<usize> {
     let mut ordered: Vec<&Vec<Vec<f32>>> = Vec::new();
     for info in &net.inputs {
         match inputs.iter().find(|(n, _)| n == &info.name) {

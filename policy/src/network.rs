@@ -39,7 +39,8 @@ pub struct Network {
     pub metadata: BTreeMap<String, String>,
     /// Operator types used by the graph, sorted.
     pub operators: Vec<String>,
-    plan: Arc<TypedRunnableModel>,
+    /// Execution state kept between runs, so that a policy step reuses tract's buffers.
+    state: TypedSimpleState,
 }
 
 impl std::fmt::Debug for Network {
@@ -124,8 +125,9 @@ impl Network {
         for (k, input) in inputs.iter().enumerate() {
             model = model.with_input_fact(k, f32::fact([1, input.features]).into()).map_err(unsupported)?;
         }
-        let plan = model.into_optimized().map_err(unsupported)?.into_runnable().map_err(unsupported)?;
-        Ok(Self { inputs, outputs, opset, producer: proto.producer_name.clone(), metadata, operators, plan })
+        let plan: Arc<TypedRunnableModel> = model.into_optimized().map_err(unsupported)?.into_runnable().map_err(unsupported)?;
+        let state = TypedSimpleState::new(&plan).map_err(unsupported)?;
+        Ok(Self { inputs, outputs, opset, producer: proto.producer_name.clone(), metadata, operators, state })
     }
 
     /// Index of an input by name; the error lists the valid ones.
@@ -138,7 +140,7 @@ impl Network {
 
     /// Runs one sample: one slice per input (graph order, `features` floats each); returns every
     /// output, flattened.
-    pub fn run(&self, inputs: &[&[f32]]) -> Result<Vec<Vec<f32>>, PolicyError> {
+    pub fn run(&mut self, inputs: &[&[f32]]) -> Result<Vec<Vec<f32>>, PolicyError> {
         if inputs.len() != self.inputs.len() {
             return Err(PolicyError::Shape {
                 tensor: "inputs".to_string(),
@@ -161,7 +163,7 @@ impl Network {
             let t = Tensor::from_shape(&[1, info.features], data).map_err(|e| PolicyError::Runtime(format!("{e:#}")))?;
             values.push(t.into_tvalue());
         }
-        let out = self.plan.run(values).map_err(|e| PolicyError::Runtime(format!("{e:#}")))?;
+        let out = self.state.run(values).map_err(|e| PolicyError::Runtime(format!("{e:#}")))?;
         out.iter()
             .map(|v| {
                 v.to_plain_array_view::<f32>().map(|a| a.iter().copied().collect()).map_err(|e| PolicyError::Runtime(format!("{e:#}")))

@@ -17,7 +17,7 @@ fn rows(v: &Value) -> Vec<Vec<f32>> {
 
 /// Runs every sample of the fixture and compares the first output with onnxruntime's.
 fn check(name: &str) -> Network {
-    let (net, data) = fixture(name);
+    let (mut net, data) = fixture(name);
     let inputs: Vec<Vec<Vec<f32>>> = net.inputs.iter().map(|i| rows(&data["inputs"][&i.name])).collect();
     let expected = rows(&data["outputs"][&net.outputs[0].name]);
     assert_eq!(inputs[0].len(), expected.len());
@@ -63,9 +63,9 @@ fn student_as_one_graph_with_two_inputs_matches_onnxruntime() {
 
 #[test]
 fn student_as_two_files_equals_the_single_graph() {
-    let encoder = check("encoder");
-    let actor = check("actor");
-    let (student, data) = fixture("student");
+    let mut encoder = check("encoder");
+    let mut actor = check("actor");
+    let (mut student, data) = fixture("student");
     let obs = rows(&data["inputs"]["obs"]).remove(0);
     let history = rows(&data["inputs"]["history"]).remove(0);
     let latent = encoder.run(&[&history]).unwrap().remove(0);
@@ -88,7 +88,7 @@ fn bad_files_and_bad_inputs_are_clear_errors() {
     assert!(err.contains("not an ONNX model"), "{err}");
     let err = Network::load("/nonexistent/policy.onnx").unwrap_err().to_string();
     assert!(err.contains("/nonexistent/policy.onnx"), "{err}");
-    let (net, _) = fixture("isaaclab");
+    let (mut net, _) = fixture("isaaclab");
     let err = net.run(&[&[0.0; 39]]).unwrap_err().to_string();
     assert!(err.contains("'obs'") && err.contains("39 values given, expected 40"), "{err}");
     let err = net.run(&[&[0.0; 40], &[0.0; 1]]).unwrap_err().to_string();

@@ -130,7 +130,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Policy { command: PolicyCommand::Eval { file, inputs, out } } => {
-            let net = wqm_policy::Network::load(&file)?;
+            let mut net = wqm_policy::Network::load(&file)?;
             let mut given = Vec::new();
             for spec in &inputs {
                 let (name, path) = spec
@@ -142,11 +142,11 @@ fn run(cli: Cli) -> Result<()> {
                 Some(path) => {
                     let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
                     let mut w = std::io::BufWriter::new(file);
-                    let n = wqm_compare::policy_cmd::eval(&net, &given, &mut w)?;
+                    let n = wqm_compare::policy_cmd::eval(&mut net, &given, &mut w)?;
                     w.flush()?;
                     n
                 }
-                None => wqm_compare::policy_cmd::eval(&net, &given, &mut std::io::stdout().lock())?,
+                None => wqm_compare::policy_cmd::eval(&mut net, &given, &mut std::io::stdout().lock())?,
             };
             eprintln!("{n} samples evaluated");
         }
