@@ -9,7 +9,9 @@ random samples) for:
   student       one graph, two inputs (`obs` [1, 93] and `history` [1, 10 * 70]): an MLP history
                 encoder to a latent z of 32, Concat with obs, Relu actor to 22 actions;
   encoder / actor  the same student as two files (history -> latent, [obs, latent] -> actions);
-  seed_actor    the 125-512-256-128-22 Elu actor of the benchmark (batch 1).
+  seed_actor    the 125-512-256-128-22 Elu actor of the benchmark (batch 1);
+  seed_student  the seed's contract for the wqm (obs 93, history 810 -> 22 actions), small layers;
+  nan_actor     the same interface with a NaN weight, for the fault tests.
 Weights come from a seeded generator, so the files are reproducible.
 
     pip install onnx onnxruntime numpy
@@ -144,9 +146,49 @@ def seed_actor():
     reference("seed_actor", path, {"obs": RNG.normal(0, 1, (1, 125)).astype(np.float32)})
 
 
+def seed_student():
+    """The seed's contract shape for the wqm robot: obs 93 (o_t 81 + command 12), history of
+    10 frames of o_t (810) -> latent 32, actor on [obs, latent] (125) -> 22 actions (Tanh head,
+    small hidden layers to keep the file small)."""
+    nodes, inits = [], []
+    z = mlp("enc", "history", [810, 64, 32], "Elu", "gemm", nodes, inits)
+    nodes.append(helper.make_node("Concat", ["obs", z], ["actor_in"], axis=1))
+    y = mlp("actor", "actor_in", [125, 64, 22], "Elu", "gemm", nodes, inits)
+    nodes.append(helper.make_node("Tanh", [y], ["actions"]))
+    inp = [
+        helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 93]),
+        helper.make_tensor_value_info("history", TensorProto.FLOAT, [1, 810]),
+    ]
+    out = [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, 22])]
+    path = save("seed_student", nodes, inits, inp, out, 17)
+    reference("seed_student", path, {"obs": RNG.normal(0, 1, (1, 93)).astype(np.float32),
+                                     "history": RNG.normal(0, 1, (1, 810)).astype(np.float32)})
+
+
+def nan_actor():
+    """Same interface as seed_student, but a weight is NaN: every action is NaN (fault tests)."""
+    w1 = RNG.normal(0, 0.1, (93, 22))
+    w1[5, :] = np.nan
+    w2 = RNG.normal(0, 0.01, (810, 22))
+    inits = [init("w1", w1), init("w2", w2)]
+    nodes = [
+        helper.make_node("MatMul", ["obs", "w1"], ["a1"]),
+        helper.make_node("MatMul", ["history", "w2"], ["a2"]),
+        helper.make_node("Add", ["a1", "a2"], ["actions"]),
+    ]
+    inp = [
+        helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 93]),
+        helper.make_tensor_value_info("history", TensorProto.FLOAT, [1, 810]),
+    ]
+    out = [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, 22])]
+    save("nan_actor", nodes, inits, inp, out, 17)
+
+
 if __name__ == "__main__":
     OUT.mkdir(parents=True, exist_ok=True)
     rsl_rl()
     isaaclab()
     student()
     seed_actor()
+    seed_student()
+    nan_actor()

@@ -13,15 +13,21 @@
 //! two inputs; fixed or dynamic batch) with tract, optimises it once and runs it at batch 1.
 //! Depends on `wqm-models` only, never on the simulator.
 //!
-//! Not done yet (see the policy/ issue): the deploy contract (observation terms, joint mapping by
-//! name, PD), observation assembly and the controller interface.
+//! [`Contract`] is the deploy file (TOML, `deny_unknown_fields`) resolved against the robot:
+//! joints mapped by name, every dimension checked against the network at load;
+//! [`Contract::seed_default`] is the seed's. [`PolicyController`] runs a policy behind the
+//! [`wqm_models::Controller`] interface the WBC shares.
 #![warn(missing_docs)]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+mod contract;
+mod controller;
 mod network;
 
 use std::path::{Path, PathBuf};
 
+pub use contract::{ActionScale, Contract, DeployConfig, ObsKind, ObsTerm, TensorNames};
+pub use controller::{PolicyController, HOLD_POLICY_STEPS};
 pub use network::{Network, TensorInfo, TESTED_OPERATORS};
 
 /// Errors of the policy runner.
@@ -63,6 +69,9 @@ pub enum PolicyError {
         /// The network's tensors.
         valid: Vec<String>,
     },
+    /// The deploy contract is malformed or does not fit the robot or the network.
+    #[error("deploy contract: {0}")]
+    Contract(String),
     /// Inference failed at run time.
     #[error("inference failed: {0}")]
     Runtime(String),
