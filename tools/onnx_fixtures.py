@@ -165,6 +165,27 @@ def seed_student():
                                      "history": RNG.normal(0, 1, (1, 810)).astype(np.float32)})
 
 
+def seed_two_files():
+    """seed_student's shape as two files: seed_encoder (history 810 -> latent 32) and
+    seed_actor_latent ([obs 93, latent 32] -> 22)."""
+    nodes, inits = [], []
+    z = mlp("enc", "history", [810, 64, 32], "Elu", "gemm", nodes, inits)
+    nodes.append(helper.make_node("Identity", [z], ["latent"]))
+    hist = helper.make_tensor_value_info("history", TensorProto.FLOAT, [1, 810])
+    lat = helper.make_tensor_value_info("latent", TensorProto.FLOAT, [1, 32])
+    p = save("seed_encoder", nodes, inits, [hist], [lat], 17)
+    h = RNG.normal(0, 1, (1, 810)).astype(np.float32)
+    reference("seed_encoder", p, {"history": h})
+    latent = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"]).run(None, {"history": h})[0]
+    nodes, inits = [helper.make_node("Concat", ["obs", "latent"], ["actor_in"], axis=1)], []
+    y = mlp("actor", "actor_in", [125, 64, 22], "Elu", "gemm", nodes, inits)
+    nodes.append(helper.make_node("Tanh", [y], ["actions"]))
+    obs = helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 93])
+    out = [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, 22])]
+    p = save("seed_actor_latent", nodes, inits, [obs, lat], out, 17)
+    reference("seed_actor_latent", p, {"obs": RNG.normal(0, 1, (1, 93)).astype(np.float32), "latent": latent})
+
+
 def nan_actor():
     """Same interface as seed_student, but a weight is NaN: every action is NaN (fault tests)."""
     w1 = RNG.normal(0, 0.1, (93, 22))
@@ -192,3 +213,4 @@ if __name__ == "__main__":
     seed_actor()
     seed_student()
     nan_actor()
+    seed_two_files()

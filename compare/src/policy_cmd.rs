@@ -80,3 +80,69 @@ pub fn inspect(net: &Network) -> String {
     }
     s
 }
+
+/// One joint of the resolved contract, for `wqm policy inspect --deploy`.
+#[derive(Debug, serde::Serialize)]
+pub struct MappedJoint {
+    /// Index in the policy's joint order.
+    pub policy_index: usize,
+    /// Joint name.
+    pub name: String,
+    /// Index in the model's joint order.
+    pub model_index: usize,
+    /// leg, wheel or arm.
+    pub group: &'static str,
+    /// Default position, rad.
+    pub default_pos: f64,
+    /// Action scale.
+    pub action_scale: f64,
+    /// Stiffness, N m/rad.
+    pub kp: f64,
+    /// Damping, N m s/rad.
+    pub kd: f64,
+    /// Torque limit, N m.
+    pub torque_limit: f64,
+}
+
+/// The contract's joints mapped by name onto the model.
+pub fn mapped_joints(robot: &wqm_models::Robot, c: &wqm_policy::Contract) -> Vec<MappedJoint> {
+    c.joint_map
+        .iter()
+        .enumerate()
+        .map(|(k, &j)| MappedJoint {
+            policy_index: k,
+            name: robot.model.joints()[j].name.clone(),
+            model_index: j,
+            group: if robot.ids.wheel.contains(&j) {
+                "wheel"
+            } else if robot.ids.arm.contains(&j) {
+                "arm"
+            } else {
+                "leg"
+            },
+            default_pos: c.config.default_joint_pos[k],
+            action_scale: c.scale[k],
+            kp: c.config.kp[k],
+            kd: c.config.kd[k],
+            torque_limit: c.torque_limits[k],
+        })
+        .collect()
+}
+
+/// Human-readable resolved contract.
+pub fn contract_table(robot: &wqm_models::Robot, c: &wqm_policy::Contract) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(s, "\ncontract     decimation {}, observation {} ({}), history {} x {}",
+        c.config.decimation,
+        c.obs_dim,
+        c.config.observation.iter().map(|t| format!("{:?}", t.name)).collect::<Vec<_>>().join(" "),
+        c.config.history_length,
+        c.history_frame_dim);
+    let _ = writeln!(s, "{:>4} {:<10} {:>5} {:<6} {:>8} {:>7} {:>7} {:>6} {:>7}", "pol", "joint", "model", "group", "default", "scale", "kp", "kd", "limit");
+    for m in mapped_joints(robot, c) {
+        let _ = writeln!(s, "{:>4} {:<10} {:>5} {:<6} {:>8.3} {:>7.3} {:>7.1} {:>6.2} {:>7.1}",
+            m.policy_index, m.name, m.model_index, m.group, m.default_pos, m.action_scale, m.kp, m.kd, m.torque_limit);
+    }
+    s
+}

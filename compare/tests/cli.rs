@@ -213,3 +213,23 @@ fn policy_inspect_reports_shapes_opset_and_metadata() {
     let (ok, _, err) = wqm(&["policy", "inspect", &fixture("rsl_rl.json")]);
     assert!(!ok && err.contains("not an ONNX model"), "{err}");
 }
+
+#[test]
+fn policy_inspect_with_a_deploy_file_maps_every_joint_by_name() {
+    // seed_student.toml sits beside seed_student.onnx and is found without --deploy.
+    let (ok, out, err) = wqm(&["policy", "inspect", &fixture("seed_student.onnx"), "--json"]);
+    assert!(ok, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    let c = &v["contract"];
+    assert_eq!(c["observation_dim"], 93);
+    assert_eq!(c["history_frame_dim"], 81);
+    let joints = c["joints"].as_array().unwrap();
+    assert_eq!(joints.len(), 22);
+    assert_eq!(joints[3]["name"], "LF_WHL");
+    assert_eq!(joints[3]["group"], "wheel");
+    assert_eq!(joints[3]["kp"], 0.0);
+    // A contract that disagrees with the network is refused with both numbers.
+    let deploy = fixture("seed_student.toml");
+    let (ok, _, err) = wqm(&["policy", "inspect", &fixture("rsl_rl.onnx"), "--deploy", &deploy]);
+    assert!(!ok && err.contains("48") && err.contains("93"), "{err}");
+}

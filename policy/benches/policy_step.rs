@@ -1,16 +1,49 @@
-//! Inference of the seed-sized student actor (125-512-256-128-22, Elu) at batch 1 with tract.
-//! Run: `cargo bench -p wqm-policy --bench policy_step`; `tools/bench_onnx.py` puts the median
-//! next to onnxruntime's on the same file.
+//! Inference of the seed-sized student actor (125-512-256-128-22, Elu) at batch 1 with tract,
+//! and the rest of a policy call: observation assembly (93 terms + a history frame, with the
+//! forward kinematics they need) and the PD of all 22 joints.
+//! Run: `cargo bench -p wqm-policy --bench policy_step`; `tools/bench_onnx.py` puts the inference
+//! median next to onnxruntime's on the same file.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
-use wqm_policy::Network;
+use wqm_models::{Controller, EeCommand, Measurement, Robot, SE3};
+use wqm_policy::{Contract, Network, PolicyController};
 
 fn benches(c: &mut Criterion) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/seed_actor.onnx");
-    let mut net = Network::load(path).expect("fixture");
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+    let mut net = Network::load(format!("{dir}/seed_actor.onnx")).expect("fixture");
     let obs: Vec<f32> = (0..125).map(|i| ((i as f32) * 0.37).sin()).collect();
     c.bench_function("seed_actor_inference", |b| b.iter(|| black_box(net.run(&[&obs]).expect("run")[0][0])));
+
+    let robot = Robot::wqm().expect("robot");
+    let contract = Contract::seed_default(&robot).expect("contract");
+    let student = Network::load(format!("{dir}/seed_student.onnx")).expect("fixture");
+    let mut ctrl = PolicyController::new("rfm", &robot, contract, student, None).expect("controller");
+    let q = robot.pose_q("stand").expect("stand");
+    let v = nalgebra::DVector::from_fn(robot.model.nv(), |i, _| 0.1 * (i as f64).sin());
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    let command = EeCommand { world_from_target: SE3::identity(), eps_ref: 0.5 };
+    c.bench_function("observation_assembly", |b| {
+        b.iter(|| {
+            ctrl.assemble(&m, &command, true);
+            ctrl.assemble(&m, &command, false);
+            black_box(ctrl.observation()[0])
+        })
+    });
+    // Between policy steps a call is the PD alone (9 of 10 calls at decimation 10): measured
+    // with a decimation so large that only the first call steps the policy.
+    let mut contract = Contract::seed_default(&robot).expect("contract");
+    contract.config.decimation = usize::MAX;
+    let student = Network::load(format!("{dir}/seed_student.onnx")).expect("fixture");
+    let mut pd_only = PolicyController::new("rfm", &robot, contract, student, None).expect("controller");
+    let mut tau = vec![0.0; 22];
+    pd_only.control(&m, &command, &mut tau);
+    c.bench_function("pd_between_policy_steps", |b| {
+        b.iter(|| {
+            pd_only.control(&m, &command, &mut tau);
+            black_box(tau[0])
+        })
+    });
 }
 
 criterion_group!(policy_step, benches);

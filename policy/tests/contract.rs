@@ -216,3 +216,21 @@ fn a_nan_action_holds_the_last_targets_then_damps() {
     assert!(tau.iter().all(|t| t.is_finite()));
     assert!((tau[kfe] + 4.5).abs() < 1e-9);
 }
+
+#[test]
+fn a_student_as_encoder_and_actor_files_runs_behind_the_same_contract() {
+    let robot = Robot::wqm().unwrap();
+    let contract = Contract::seed_default(&robot).unwrap();
+    let mut c = PolicyController::new("rfm", &robot, contract, fixture("seed_actor_latent"), Some(fixture("seed_encoder"))).unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = DVector::zeros(robot.model.nv());
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    let command = EeCommand { world_from_target: SE3::identity(), eps_ref: 0.5 };
+    let mut tau = vec![0.0; 22];
+    assert_eq!(c.control(&m, &command, &mut tau), ControlStatus::Ok);
+    assert!(tau.iter().any(|t| t.abs() > 1e-6));
+    // An encoder with the wrong history size is refused at load.
+    let contract = Contract::seed_default(&robot).unwrap();
+    let err = PolicyController::new("rfm", &robot, contract, fixture("actor"), Some(fixture("encoder"))).unwrap_err().to_string();
+    assert!(err.contains("700") && err.contains("810"), "{err}");
+}

@@ -50,10 +50,14 @@ enum PolicyCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Inputs, outputs and shapes, opset, operators and metadata of an ONNX file.
+    /// Inputs, outputs and shapes, opset, operators and metadata of an ONNX file, and with a
+    /// deploy file the resolved contract with every joint mapped by name.
     Inspect {
         /// The ONNX file.
         file: PathBuf,
+        /// Deploy TOML (default: FILE.toml beside the ONNX, if present).
+        #[arg(long)]
+        deploy: Option<PathBuf>,
         /// JSON instead of text.
         #[arg(long)]
         json: bool,
@@ -150,8 +154,20 @@ fn run(cli: Cli) -> Result<()> {
             };
             eprintln!("{n} samples evaluated");
         }
-        Command::Policy { command: PolicyCommand::Inspect { file, json } } => {
+        Command::Policy { command: PolicyCommand::Inspect { file, deploy, json } } => {
             let net = wqm_policy::Network::load(&file)?;
+            let deploy = deploy.or_else(|| Some(file.with_extension("toml")).filter(|p| p.exists()));
+            let contract = match &deploy {
+                Some(path) => {
+                    let robot = wqm_models::Robot::wqm()?;
+                    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                    let c = wqm_policy::Contract::from_toml(&text, &path.display().to_string(), &robot)?;
+                    // Check every dimension against the network (a one-graph policy).
+                    wqm_policy::PolicyController::new("inspect", &robot, c.clone(), wqm_policy::Network::load(&file)?, None)?;
+                    Some((robot, c))
+                }
+                None => None,
+            };
             if json {
                 let value = serde_json::json!({
                     "opset": net.opset,
@@ -160,10 +176,20 @@ fn run(cli: Cli) -> Result<()> {
                     "inputs": net.inputs,
                     "outputs": net.outputs,
                     "metadata": net.metadata,
+                    "contract": contract.as_ref().map(|(robot, c)| serde_json::json!({
+                        "decimation": c.config.decimation,
+                        "observation_dim": c.obs_dim,
+                        "history_length": c.config.history_length,
+                        "history_frame_dim": c.history_frame_dim,
+                        "joints": wqm_compare::policy_cmd::mapped_joints(robot, c),
+                    })),
                 });
                 println!("{}", serde_json::to_string_pretty(&value)?);
             } else {
                 print!("{}", wqm_compare::policy_cmd::inspect(&net));
+                if let Some((robot, c)) = &contract {
+                    print!("{}", wqm_compare::policy_cmd::contract_table(robot, c));
+                }
             }
         }
         Command::Sim { command: SimCommand::Run { seconds, pose, terrain, seed, amplitude, out } } => {
