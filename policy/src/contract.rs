@@ -179,6 +179,39 @@ impl Contract {
         })
     }
 
+    /// The contract carried by an ONNX file's metadata, when present: entries whose key is a
+    /// top-level key of the deploy file and whose value is that key's TOML value (for example
+    /// `decimation` = `10`, `joint_names` = `["LF_HAA", ...]`), or one entry `deploy_toml` holding
+    /// the whole deploy file. `None` when the metadata carries neither.
+    pub fn from_metadata(
+        metadata: &std::collections::BTreeMap<String, String>,
+        robot: &Robot,
+    ) -> Option<Result<Self, PolicyError>> {
+        if let Some(text) = metadata.get("deploy_toml") {
+            return Some(Self::from_toml(text, "ONNX metadata deploy_toml", robot));
+        }
+        const KEYS: &[&str] = &[
+            "decimation",
+            "joint_names",
+            "default_joint_pos",
+            "action_scale",
+            "action_clip",
+            "kp",
+            "kd",
+            "torque_limits",
+            "observation",
+            "history_length",
+            "history_terms",
+            "tensors",
+        ];
+        let entries: Vec<String> =
+            metadata.iter().filter(|(k, _)| KEYS.contains(&k.as_str())).map(|(k, v)| format!("{k} = {v}")).collect();
+        if entries.is_empty() {
+            return None;
+        }
+        Some(Self::from_toml(&entries.join("\n"), "ONNX metadata", robot))
+    }
+
     /// Resolves a deploy config against `robot`.
     pub fn resolve(config: DeployConfig, robot: &Robot) -> Result<Self, PolicyError> {
         let bad = |m: String| Err(PolicyError::Contract(m));

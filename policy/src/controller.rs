@@ -275,7 +275,7 @@ impl Controller for PolicyController {
 
     fn control(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> ControlStatus {
         let mut status = ControlStatus::Ok;
-        if self.calls % self.contract.config.decimation == 0 {
+        if self.calls.is_multiple_of(self.contract.config.decimation) {
             match self.policy_step(m, command) {
                 Ok(()) if self.faulted_steps == 0 => {}
                 Ok(()) => {

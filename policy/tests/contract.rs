@@ -234,3 +234,30 @@ fn a_student_as_encoder_and_actor_files_runs_behind_the_same_contract() {
     let err = PolicyController::new("rfm", &robot, contract, fixture("actor"), Some(fixture("encoder"))).unwrap_err().to_string();
     assert!(err.contains("700") && err.contains("810"), "{err}");
 }
+
+#[test]
+fn the_contract_can_come_from_the_onnx_metadata() {
+    let robot = Robot::wqm().unwrap();
+    let text = std::fs::read_to_string(format!("{}/tests/fixtures/seed_student.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let mut metadata = std::collections::BTreeMap::new();
+    metadata.insert("exporter".to_string(), "rsl_rl".to_string());
+    assert!(Contract::from_metadata(&metadata, &robot).is_none());
+    metadata.insert("deploy_toml".to_string(), text.clone());
+    let whole = Contract::from_metadata(&metadata, &robot).unwrap().unwrap();
+    assert_eq!(whole.obs_dim, 93);
+    // Key by key: each top-level key of the deploy file with its TOML value.
+    let file: toml::Table = toml::from_str(&text).unwrap();
+    let mut keys = std::collections::BTreeMap::new();
+    for (k, v) in &file {
+        let value = match v {
+            toml::Value::Table(t) => format!("{{ {} }}", t.iter().map(|(a, b)| format!("{a} = {b}")).collect::<Vec<_>>().join(", ")),
+            other => other.to_string(),
+        };
+        keys.insert(k.clone(), value);
+    }
+    let by_key = Contract::from_metadata(&keys, &robot).unwrap().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(by_key.config, whole.config);
+    keys.insert("decimation".to_string(), "0".to_string());
+    let err = Contract::from_metadata(&keys, &robot).unwrap().unwrap_err().to_string();
+    assert!(err.contains("ONNX metadata") && err.contains("decimation"), "{err}");
+}

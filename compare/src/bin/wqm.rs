@@ -55,7 +55,8 @@ enum PolicyCommand {
     Inspect {
         /// The ONNX file.
         file: PathBuf,
-        /// Deploy TOML (default: FILE.toml beside the ONNX, if present).
+        /// Deploy TOML (default: FILE.toml beside the ONNX if present, else the contract in the
+        /// ONNX metadata if any).
         #[arg(long)]
         deploy: Option<PathBuf>,
         /// JSON instead of text.
@@ -166,7 +167,13 @@ fn run(cli: Cli) -> Result<()> {
                     wqm_policy::PolicyController::new("inspect", &robot, c.clone(), wqm_policy::Network::load(&file)?, None)?;
                     Some((robot, c))
                 }
-                None => None,
+                None => {
+                    let robot = wqm_models::Robot::wqm()?;
+                    match wqm_policy::Contract::from_metadata(&net.metadata, &robot) {
+                        Some(c) => Some((robot, c?)),
+                        None => None,
+                    }
+                }
             };
             if json {
                 let value = serde_json::json!({
