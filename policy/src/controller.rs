@@ -11,6 +11,18 @@ use crate::{Network, PolicyError};
 /// Policy steps the last targets are held after a fault, before the joints are only damped.
 pub const HOLD_POLICY_STEPS: usize = 5;
 
+/// Run-time options of a policy (evaluation turns them off, as legged_gym's play.py does).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PolicyOptions {
+    /// Uniform observation noise: amplitude per term, in the term's units before scaling
+    /// (terms not listed get none). Empty by default.
+    pub noise: Vec<(ObsKind, f64)>,
+    /// Seed of the noise (ChaCha8).
+    pub noise_seed: u64,
+    /// Physics steps between a policy step and its targets reaching the PD (default 0).
+    pub latency_steps: usize,
+}
+
 /// Where each network input comes from.
 #[derive(Clone, Copy, Debug)]
 enum Feed {
@@ -46,6 +58,10 @@ pub struct PolicyController {
     damp_only: bool,
     calls: usize,
     faulted_steps: usize,
+    options: PolicyOptions,
+    rng: rand_chacha::ChaCha8Rng,
+    /// Targets waiting out the latency: (call at which they apply, q targets, qd targets).
+    pending: std::collections::VecDeque<(usize, Vec<f64>, Vec<f64>)>,
 }
 
 impl std::fmt::Debug for PolicyController {
@@ -132,6 +148,9 @@ impl PolicyController {
             damp_only: false,
             calls: 0,
             faulted_steps: 0,
+            options: PolicyOptions::default(),
+            rng: rand::SeedableRng::seed_from_u64(0),
+            pending: std::collections::VecDeque::new(),
             robot: robot.clone(),
             contract,
             actor,
@@ -149,6 +168,13 @@ impl PolicyController {
         }
     }
 
+    /// Sets the run-time options (noise, latency); takes effect from the next call.
+    pub fn set_options(&mut self, options: PolicyOptions) {
+        self.rng = rand::SeedableRng::seed_from_u64(options.noise_seed);
+        self.options = options;
+        self.pending.clear();
+    }
+
     /// The resolved contract.
     pub fn contract(&self) -> &Contract {
         &self.contract
@@ -162,7 +188,7 @@ impl PolicyController {
     /// Computes the observation (`observation = true`) or one history frame at `m` into the
     /// controller's buffers, each term scaled and clipped as the contract says.
     pub fn assemble(&mut self, m: &Measurement<'_>, command: &EeCommand, observation: bool) {
-        let Self { robot, contract, data, obs, frame, obs_terms, hist_terms, last_action, .. } = self;
+        let Self { robot, contract, data, obs, frame, obs_terms, hist_terms, last_action, options, rng, .. } = self;
         let model = &robot.model;
         // Kinematics for the EE terms; q was validated when it entered the simulator or estimator.
         if forward_kinematics(model, data, m.q).is_ok() {
@@ -175,12 +201,16 @@ impl PolicyController {
         let cfg = &contract.config;
         let (kinds, out) = if observation { (&*obs_terms, obs) } else { (&*hist_terms, frame) };
         let mut i = 0;
+        let amplitude = std::cell::Cell::new(0.0);
         let mut push = |x: f64, scale: f64, clip: f64| {
-            out[i] = (x * scale).clamp(-clip, clip) as f32;
+            let a = amplitude.get();
+            let noisy = if a > 0.0 { x + rand::Rng::random_range(&mut *rng, -a..=a) } else { x };
+            out[i] = (noisy * scale).clamp(-clip, clip) as f32;
             i += 1;
         };
         let rows = |m: &Matrix3<f64>| [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]];
         for &(kind, s, c) in kinds {
+            amplitude.set(options.noise.iter().find(|(k, _)| *k == kind).map_or(0.0, |(_, a)| *a));
             match kind {
                 ObsKind::NonWheelJointPos => {
                     for (k, &j) in contract.joint_map.iter().enumerate() {
@@ -246,14 +276,21 @@ impl PolicyController {
             return Err(format!("the network returned a non-finite action at index {k}"));
         }
         let clip = self.contract.config.action_clip;
+        let (mut q_target, mut qd_target) = (self.q_target.clone(), self.qd_target.clone());
         for (k, &j) in self.contract.joint_map.iter().enumerate() {
             let a = (action[k] as f64).clamp(-clip, clip);
             self.last_action[k] = a;
             if self.contract.is_wheel[k] {
-                self.qd_target[j] = a * self.contract.scale[k];
+                qd_target[j] = a * self.contract.scale[k];
             } else {
-                self.q_target[j] = a * self.contract.scale[k] + self.contract.config.default_joint_pos[k];
+                q_target[j] = a * self.contract.scale[k] + self.contract.config.default_joint_pos[k];
             }
+        }
+        if self.options.latency_steps == 0 {
+            self.q_target = q_target;
+            self.qd_target = qd_target;
+        } else {
+            self.pending.push_back((self.calls + self.options.latency_steps, q_target, qd_target));
         }
         Ok(())
     }
@@ -271,6 +308,8 @@ impl Controller for PolicyController {
         self.damp_only = false;
         self.calls = 0;
         self.faulted_steps = 0;
+        self.pending.clear();
+        self.rng = rand::SeedableRng::seed_from_u64(self.options.noise_seed);
     }
 
     fn control(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> ControlStatus {
@@ -295,6 +334,13 @@ impl Controller for PolicyController {
             }
         } else if self.faulted_steps > 0 {
             status = ControlStatus::Fallback("waiting for a healthy policy step".to_string());
+        }
+        // Targets whose latency has passed reach the PD.
+        while self.pending.front().is_some_and(|(due, _, _)| *due <= self.calls) {
+            if let Some((_, q, qd)) = self.pending.pop_front() {
+                self.q_target = q;
+                self.qd_target = qd;
+            }
         }
         self.calls += 1;
         let model = &self.robot.model;

@@ -27,7 +27,7 @@ mod network;
 use std::path::{Path, PathBuf};
 
 pub use contract::{ActionScale, Contract, DeployConfig, ObsKind, ObsTerm, TensorNames};
-pub use controller::{PolicyController, HOLD_POLICY_STEPS};
+pub use controller::{PolicyController, PolicyOptions, HOLD_POLICY_STEPS};
 pub use network::{Network, TensorInfo, TESTED_OPERATORS};
 
 /// Errors of the policy runner.

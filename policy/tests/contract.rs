@@ -261,3 +261,60 @@ fn the_contract_can_come_from_the_onnx_metadata() {
     let err = Contract::from_metadata(&keys, &robot).unwrap().unwrap_err().to_string();
     assert!(err.contains("ONNX metadata") && err.contains("decimation"), "{err}");
 }
+
+#[test]
+fn observation_noise_is_bounded_and_reproducible_and_off_by_default() {
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = DVector::zeros(robot.model.nv());
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    let command = EeCommand { world_from_target: SE3::identity(), eps_ref: 0.5 };
+    let observe = |noise: Vec<(ObsKind, f64)>, seed: u64| {
+        let mut c = seed_controller(&robot, "seed_student");
+        c.set_options(PolicyOptions { noise, noise_seed: seed, latency_steps: 0 });
+        c.assemble(&m, &command, true);
+        c.observation().to_vec()
+    };
+    let clean = observe(vec![], 0);
+    let noisy = observe(vec![(ObsKind::ProjectedGravity, 0.05)], 1);
+    assert_eq!(noisy, observe(vec![(ObsKind::ProjectedGravity, 0.05)], 1));
+    assert_ne!(noisy, observe(vec![(ObsKind::ProjectedGravity, 0.05)], 2));
+    let g = 18 + 22 + 3 + 9 + 22 + 3;
+    for k in 0..93 {
+        let d = (noisy[k] - clean[k]).abs();
+        if (g..g + 3).contains(&k) {
+            assert!(d <= 0.05 + 1e-6);
+        } else {
+            assert_eq!(d, 0.0, "term {k} got noise");
+        }
+    }
+    assert!((g..g + 3).any(|k| noisy[k] != clean[k]));
+}
+
+#[test]
+fn latency_delays_the_new_targets_by_the_given_physics_steps() {
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = DVector::zeros(robot.model.nv());
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    let command = EeCommand { world_from_target: SE3::identity(), eps_ref: 0.5 };
+    let mut prompt = seed_controller(&robot, "seed_student");
+    let mut late = seed_controller(&robot, "seed_student");
+    late.set_options(PolicyOptions { latency_steps: 3, ..PolicyOptions::default() });
+    let (mut a, mut b) = (vec![0.0; 22], vec![0.0; 22]);
+    let mut prompt_torques = Vec::new();
+    let mut late_torques = Vec::new();
+    for _ in 0..6 {
+        prompt.control(&m, &command, &mut a);
+        late.control(&m, &command, &mut b);
+        prompt_torques.push(a.clone());
+        late_torques.push(b.clone());
+    }
+    // The first three calls of the late policy still hold the default pose: zero torque at the
+    // stand pose at rest; from call 3 on it applies what the prompt one applied from call 0.
+    for t in &late_torques[..3] {
+        assert!(t.iter().all(|x| x.abs() < 1e-12));
+    }
+    assert!(prompt_torques[0].iter().any(|x| x.abs() > 1e-6));
+    assert_eq!(late_torques[3], prompt_torques[0]);
+}
