@@ -11,7 +11,9 @@ random samples) for:
   encoder / actor  the same student as two files (history -> latent, [obs, latent] -> actions);
   seed_actor    the 125-512-256-128-22 Elu actor of the benchmark (batch 1);
   seed_student  the seed's contract for the wqm (obs 93, history 810 -> 22 actions), small layers;
-  nan_actor     the same interface with a NaN weight, for the fault tests.
+  nan_actor     the same interface with a NaN weight, for the fault tests;
+  seed_encoder / seed_actor_latent  seed_student as two files;
+  unsupported   an operator from an unknown domain, for the load-error test.
 Weights come from a seeded generator, so the files are reproducible.
 
     pip install onnx onnxruntime numpy
@@ -165,6 +167,17 @@ def seed_student():
                                      "history": RNG.normal(0, 1, (1, 810)).astype(np.float32)})
 
 
+def unsupported():
+    """A graph with an operator no runtime knows (custom domain), for the load-error test."""
+    node = helper.make_node("WqmMadeUpOp", ["obs"], ["actions"], domain="com.wqm.test")
+    graph = helper.make_graph([node], "unsupported",
+                              [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 4])],
+                              [helper.make_tensor_value_info("actions", TensorProto.FLOAT, [1, 4])])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17), helper.make_opsetid("com.wqm.test", 1)])
+    model.ir_version = 8
+    onnx.save(model, OUT / "unsupported.onnx")
+
+
 def seed_two_files():
     """seed_student's shape as two files: seed_encoder (history 810 -> latent 32) and
     seed_actor_latent ([obs 93, latent 32] -> 22)."""
@@ -214,3 +227,4 @@ if __name__ == "__main__":
     seed_student()
     nan_actor()
     seed_two_files()
+    unsupported()

@@ -88,6 +88,9 @@ fn bad_files_and_bad_inputs_are_clear_errors() {
     assert!(err.contains("not an ONNX model"), "{err}");
     let err = Network::load("/nonexistent/policy.onnx").unwrap_err().to_string();
     assert!(err.contains("/nonexistent/policy.onnx"), "{err}");
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+    let err = Network::load(format!("{dir}/unsupported.onnx")).unwrap_err().to_string();
+    assert!(err.contains("unsupported.onnx") && err.contains("WqmMadeUpOp") && err.contains("tested: Gemm"), "{err}");
     let (mut net, _) = fixture("isaaclab");
     let err = net.run(&[&[0.0; 39]]).unwrap_err().to_string();
     assert!(err.contains("'obs'") && err.contains("39 values given, expected 40"), "{err}");

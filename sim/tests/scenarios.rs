@@ -144,3 +144,64 @@ fn height_fields_are_where_the_terrain_says_in_world_coordinates() {
         }
     }
 }
+
+#[test]
+fn an_ee_touching_the_ground_is_reported_as_an_ee_collision() {
+    let robot = Robot::wqm().unwrap();
+    let model = &robot.model;
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    // Nose down by 90 degrees (rotation about y), the arm raised in front now points down; place
+    // the base so that the EE frame sits 2 cm into the ground.
+    let mut q = robot.pose_q("stand").unwrap();
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    q[3] = 0.0;
+    q[4] = h;
+    q[5] = 0.0;
+    q[6] = h;
+    q[2] = 0.0;
+    let mut data = Data::new(model);
+    forward_kinematics(model, &mut data, &q).unwrap();
+    update_frame_placements(model, &mut data);
+    q[2] = -data.o_m_f[robot.ids.ee_frame].translation.z - 0.02;
+    sim.set_state(&q, &DVector::zeros(model.nv())).unwrap();
+    sim.step(&[0.0; 22]).unwrap();
+    let r = sim.readout();
+    assert!(r.ee_collision, "EE at {:?}", r.world_from_ee.translation);
+    assert!(r.failure.is_some());
+}
+
+#[test]
+fn lowering_the_ground_friction_makes_the_driven_wheels_slip() {
+    let robot = Robot::wqm().unwrap();
+    let speed = |friction: f64| {
+        let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+        hold(&mut sim, &robot, 0.2);
+        sim.set_ground_friction(friction).unwrap();
+        let target = robot.pose_q("stand").unwrap();
+        let ff = standing_feedforward(&robot, &target).unwrap();
+        let mut pd = JointPd::from_robot(&robot).unwrap();
+        for &w in &robot.ids.wheel {
+            pd.kd[w] = 4.0;
+        }
+        let qt: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
+        let mut qdt = vec![0.0; 22];
+        for &w in &robot.ids.wheel {
+            qdt[w] = 8.0;
+        }
+        let mut tau = vec![0.0; 22];
+        let x0 = sim.state().0[0];
+        for _ in 0..500 {
+            let (q, v) = sim.state();
+            let qj: Vec<f64> = robot.model.joints().iter().map(|j| q[j.idx_q]).collect();
+            let vj: Vec<f64> = robot.model.joints().iter().map(|j| v[j.idx_v]).collect();
+            pd.torques(&qj, &vj, &qt, &qdt, Some(&ff), &mut tau);
+            sim.step(&tau).unwrap();
+        }
+        (sim.state().0[0] - x0) / 1.0
+    };
+    let grippy = speed(1.0);
+    let icy = speed(0.05);
+    println!("1 s of wheel drive: {grippy:.3} m on the nominal ground, {icy:.3} m on ice");
+    assert!(icy < 0.5 * grippy, "{icy} vs {grippy}");
+    assert!(Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap().set_ground_friction(-1.0).is_err());
+}
