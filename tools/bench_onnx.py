@@ -33,15 +33,21 @@ def main():
     feeds = {"obs": obs}
     for _ in range(2000):
         sess.run(None, feeds)
-    batches = []
-    for _ in range(31):
-        n = 2000
-        start = time.perf_counter_ns()
-        for _ in range(n):
-            sess.run(None, feeds)
-        batches.append((time.perf_counter_ns() - start) / n / 1000.0)
-    theirs = float(np.median(batches))
-    print(f"onnxruntime {ort.__version__} (one thread, Python call included); medians in microseconds")
+    # onnxruntime's batch-1 latency varies a lot between rounds on this machine (seen: 18 to
+    # 67 us); take five rounds of 31 batches and compare against its best round.
+    rounds = []
+    for _ in range(5):
+        batches = []
+        for _ in range(31):
+            n = 2000
+            start = time.perf_counter_ns()
+            for _ in range(n):
+                sess.run(None, feeds)
+            batches.append((time.perf_counter_ns() - start) / n / 1000.0)
+        rounds.append(float(np.median(batches)))
+    theirs = min(rounds)
+    print(f"onnxruntime {ort.__version__} (one thread, Python call included); round medians {', '.join(f'{r:.2f}' for r in rounds)}")
+    print("medians in microseconds; onnxruntime: its best round")
     print(f"{'benchmark':24} {'tract':>8} {'onnxruntime':>12} {'ratio':>6}")
     print(f"{'seed_actor_inference':24} {ours:8.2f} {theirs:12.2f} {ours / theirs:6.2f}")
 
