@@ -2,9 +2,9 @@
 
 use std::io::Write;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use wqm_models::Robot;
-use wqm_sim::{standing_feedforward, JointPd, Sim, SimSettings, Terrain};
+use wqm_sim::{PoseHold, Sim, SimSettings, Terrain};
 
 /// Arguments of `wqm sim run`.
 #[derive(Clone, Debug)]
@@ -60,14 +60,9 @@ pub fn run(robot: &Robot, args: &RunArgs, mut out: Option<&mut dyn Write>) -> Re
     let target = robot.pose_q(&args.pose)?;
     let mut sim = Sim::new(robot, SimSettings::default(), terrain)?;
     sim.set_state(&target, &nalgebra::DVector::zeros(robot.model.nv()))?;
-    let mut pd = JointPd::from_robot(robot).context("the robot description has no [pd] gains")?;
-    pd.hold_wheels(robot, 20.0);
-    let ff = standing_feedforward(robot, &target)?;
-    let n = robot.model.joints().len();
-    let q_target: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
-    let zero = vec![0.0; n];
+    let mut hold = PoseHold::new(robot, &args.pose)?;
     let (mut q, mut v) = sim.state();
-    let (mut qj, mut vj, mut tau) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut tau = vec![0.0; robot.model.joints().len()];
     if let Some(w) = out.as_deref_mut() {
         writeln!(w, "{}", header(robot).join(","))?;
     }
@@ -78,11 +73,7 @@ pub fn run(robot: &Robot, args: &RunArgs, mut out: Option<&mut dyn Write>) -> Re
     for _ in 0..steps {
         let start = std::time::Instant::now();
         sim.state_into(&mut q, &mut v);
-        for (k, j) in robot.model.joints().iter().enumerate() {
-            qj[k] = q[j.idx_q];
-            vj[k] = v[j.idx_v];
-        }
-        pd.torques(&qj, &vj, &q_target, &zero, Some(&ff), &mut tau);
+        hold.torques(&robot.model, &q, &v, &mut tau);
         sim.step(&tau)?;
         wall += start.elapsed();
         let r = sim.readout();

@@ -9,39 +9,27 @@ use wqm_sim::*;
 
 struct Stand {
     sim: Sim,
-    pd: JointPd,
-    q_target: Vec<f64>,
-    ff: Vec<f64>,
+    hold: PoseHold,
     tau: Vec<f64>,
-    zero: Vec<f64>,
     q: nalgebra::DVector<f64>,
     v: nalgebra::DVector<f64>,
-    qj: Vec<f64>,
-    vj: Vec<f64>,
 }
 
 impl Stand {
     fn new(robot: &Robot, settings: SimSettings, height: f64) -> Self {
         let mut sim = Sim::new(robot, settings, Terrain::Flat).expect("sim");
-        let mut target = robot.pose_q("stand").expect("stand");
-        let ff = if height > 0.0 { vec![0.0; 22] } else { standing_feedforward(robot, &target).expect("ff") };
-        target[2] += height;
-        sim.set_state(&target, &nalgebra::DVector::zeros(robot.model.nv())).expect("state");
-        let mut pd = JointPd::from_robot(robot).expect("gains");
-        pd.hold_wheels(robot, 20.0);
-        let q_target = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
+        let mut start = robot.pose_q("stand").expect("stand");
+        start[2] += height;
+        sim.set_state(&start, &nalgebra::DVector::zeros(robot.model.nv())).expect("state");
+        let hold = PoseHold::new(robot, "stand").expect("gains");
         let (q, v) = sim.state();
-        Self { sim, pd, q_target, ff, tau: vec![0.0; 22], zero: vec![0.0; 22], q, v, qj: vec![0.0; 22], vj: vec![0.0; 22] }
+        Self { sim, hold, tau: vec![0.0; 22], q, v }
     }
 
     /// One control-and-physics step; returns the base height so the work cannot be optimised away.
     fn step(&mut self) -> f64 {
         self.sim.state_into(&mut self.q, &mut self.v);
-        for (k, j) in self.sim.model().joints().iter().enumerate() {
-            self.qj[k] = self.q[j.idx_q];
-            self.vj[k] = self.v[j.idx_v];
-        }
-        self.pd.torques(&self.qj, &self.vj, &self.q_target, &self.zero, Some(&self.ff), &mut self.tau);
+        self.hold.torques(self.sim.model(), &self.q, &self.v, &mut self.tau);
         self.sim.step(&self.tau).expect("step");
         self.q[2]
     }

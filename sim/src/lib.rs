@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use wqm_models::{base_placement, Model, Robot, SE3};
 
 use convert::{na3, pose_of, se3_of, vec3};
-pub use pd::{standing_feedforward, JointPd};
+pub use pd::{standing_feedforward, JointPd, PoseHold, WHEEL_BRAKE_KP};
 pub use terrain::Terrain;
 
 /// Errors of the simulator.

@@ -95,3 +95,62 @@ pub fn standing_feedforward(robot: &Robot, q: &nalgebra::DVector<f64>) -> Result
     let tau = &data.gravity - jz.transpose() * f;
     Ok(model.joints().iter().map(|j| tau[j.idx_v]).collect())
 }
+
+/// Holds a named pose: a [`JointPd`] towards the pose, the static feedforward of the pose
+/// ([`standing_feedforward`]), and by default the wheels braked at their angle. The pose-holding
+/// controller of `wqm sim run`, the tests and the benchmarks.
+#[derive(Clone, Debug)]
+pub struct PoseHold {
+    /// The PD in use.
+    pub pd: JointPd,
+    q_target: Vec<f64>,
+    qd_target: Vec<f64>,
+    ff: Vec<f64>,
+    qj: Vec<f64>,
+    vj: Vec<f64>,
+}
+
+/// Wheel brake stiffness of [`PoseHold::new`], N m/rad.
+pub const WHEEL_BRAKE_KP: f64 = 20.0;
+
+impl PoseHold {
+    /// Holds `pose` with the robot's default gains, wheels braked.
+    pub fn new(robot: &Robot, pose: &str) -> Result<Self, wqm_models::ModelError> {
+        let mut pd = JointPd::from_robot(robot).ok_or_else(|| wqm_models::ModelError::Spec {
+            file: "robot description".to_string(),
+            message: "no [pd] gains to hold a pose with".to_string(),
+        })?;
+        pd.hold_wheels(robot, WHEEL_BRAKE_KP);
+        Self::with_pd(robot, pose, pd)
+    }
+
+    /// Holds `pose` with the given PD (e.g. velocity-mode wheels to drive).
+    pub fn with_pd(robot: &Robot, pose: &str, pd: JointPd) -> Result<Self, wqm_models::ModelError> {
+        let target = robot.pose_q(pose)?;
+        let n = robot.model.joints().len();
+        Ok(Self {
+            pd,
+            q_target: robot.model.joints().iter().map(|j| target[j.idx_q]).collect(),
+            qd_target: vec![0.0; n],
+            ff: standing_feedforward(robot, &target)?,
+            qj: vec![0.0; n],
+            vj: vec![0.0; n],
+        })
+    }
+
+    /// Sets the wheel velocity targets (wheel group order), rad/s.
+    pub fn set_wheel_velocity(&mut self, robot: &Robot, rad_s: &[f64]) {
+        for (&w, &x) in robot.ids.wheel.iter().zip(rad_s) {
+            self.qd_target[w] = x;
+        }
+    }
+
+    /// Torques for the measured `(q, v)` (model conventions) into `tau`.
+    pub fn torques(&mut self, model: &Model, q: &nalgebra::DVector<f64>, v: &nalgebra::DVector<f64>, tau: &mut [f64]) {
+        for (k, j) in model.joints().iter().enumerate() {
+            self.qj[k] = q[j.idx_q];
+            self.vj[k] = v[j.idx_v];
+        }
+        self.pd.torques(&self.qj, &self.vj, &self.q_target, &self.qd_target, Some(&self.ff), tau);
+    }
+}

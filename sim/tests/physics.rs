@@ -13,22 +13,14 @@ fn drive(sim: &mut Sim, robot: &Robot, pose: &str, wheel_rad_s: &[f64], seconds:
 
 /// As [`drive`], with the given PD instead of the robot's default one.
 fn drive_with(sim: &mut Sim, robot: &Robot, pose: &str, wheel_rad_s: &[f64], pd: JointPd, seconds: f64, mut each: impl FnMut(&Sim)) {
-    let target = robot.pose_q(pose).unwrap();
-    let ff = standing_feedforward(robot, &target).unwrap();
-    let n = robot.model.joints().len();
-    let q_target: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
-    let mut qd_target = vec![0.0; n];
-    for (k, &w) in robot.ids.wheel.iter().enumerate() {
-        qd_target[w] = wheel_rad_s[k];
-    }
+    let mut ctrl = PoseHold::with_pd(robot, pose, pd).unwrap();
+    ctrl.set_wheel_velocity(robot, wheel_rad_s);
     let (mut q, mut v) = sim.state();
-    let mut tau = vec![0.0; n];
+    let mut tau = vec![0.0; robot.model.joints().len()];
     let steps = (seconds / sim.settings().dt_s).round() as usize;
     for _ in 0..steps {
         sim.state_into(&mut q, &mut v);
-        let qj: Vec<f64> = robot.model.joints().iter().map(|j| q[j.idx_q]).collect();
-        let vj: Vec<f64> = robot.model.joints().iter().map(|j| v[j.idx_v]).collect();
-        pd.torques(&qj, &vj, &q_target, &qd_target, Some(&ff), &mut tau);
+        ctrl.torques(&robot.model, &q, &v, &mut tau);
         sim.step(&tau).unwrap();
         each(sim);
     }

@@ -5,18 +5,14 @@ use wqm_models::*;
 use wqm_sim::*;
 
 fn hold(sim: &mut Sim, robot: &Robot, seconds: f64) {
-    let target = robot.pose_q("stand").unwrap();
-    let ff = standing_feedforward(robot, &target).unwrap();
-    let mut pd = JointPd::from_robot(robot).unwrap();
-    pd.hold_wheels(robot, 20.0);
-    let qt: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
-    let zero = vec![0.0; qt.len()];
-    let mut tau = vec![0.0; qt.len()];
+    drive(sim, robot, PoseHold::new(robot, "stand").unwrap(), seconds);
+}
+
+fn drive(sim: &mut Sim, robot: &Robot, mut ctrl: PoseHold, seconds: f64) {
+    let mut tau = vec![0.0; robot.model.joints().len()];
     for _ in 0..(seconds / sim.settings().dt_s) as usize {
         let (q, v) = sim.state();
-        let qj: Vec<f64> = robot.model.joints().iter().map(|j| q[j.idx_q]).collect();
-        let vj: Vec<f64> = robot.model.joints().iter().map(|j| v[j.idx_v]).collect();
-        pd.torques(&qj, &vj, &qt, &zero, Some(&ff), &mut tau);
+        ctrl.torques(&robot.model, &q, &v, &mut tau);
         sim.step(&tau).unwrap();
     }
 }
@@ -177,27 +173,15 @@ fn lowering_the_ground_friction_makes_the_driven_wheels_slip() {
         let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
         hold(&mut sim, &robot, 0.2);
         sim.set_ground_friction(friction).unwrap();
-        let target = robot.pose_q("stand").unwrap();
-        let ff = standing_feedforward(&robot, &target).unwrap();
         let mut pd = JointPd::from_robot(&robot).unwrap();
         for &w in &robot.ids.wheel {
             pd.kd[w] = 4.0;
         }
-        let qt: Vec<f64> = robot.model.joints().iter().map(|j| target[j.idx_q]).collect();
-        let mut qdt = vec![0.0; 22];
-        for &w in &robot.ids.wheel {
-            qdt[w] = 8.0;
-        }
-        let mut tau = vec![0.0; 22];
+        let mut ctrl = PoseHold::with_pd(&robot, "stand", pd).unwrap();
+        ctrl.set_wheel_velocity(&robot, &[8.0; 4]);
         let x0 = sim.state().0[0];
-        for _ in 0..500 {
-            let (q, v) = sim.state();
-            let qj: Vec<f64> = robot.model.joints().iter().map(|j| q[j.idx_q]).collect();
-            let vj: Vec<f64> = robot.model.joints().iter().map(|j| v[j.idx_v]).collect();
-            pd.torques(&qj, &vj, &qt, &qdt, Some(&ff), &mut tau);
-            sim.step(&tau).unwrap();
-        }
-        (sim.state().0[0] - x0) / 1.0
+        drive(&mut sim, &robot, ctrl, 1.0);
+        sim.state().0[0] - x0
     };
     let grippy = speed(1.0);
     let icy = speed(0.05);
