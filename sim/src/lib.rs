@@ -759,7 +759,7 @@ impl Sim {
         }
     }
 
-    /// Handles of every robot collider (for tools that inspect the Rapier world).
+    /// Number of robot colliders simulated (URDF primitives plus the wheel shapes).
     pub fn robot_collider_count(&self) -> usize {
         self.robot_colliders.len()
     }
