@@ -22,6 +22,7 @@
 
 mod contract;
 mod controller;
+mod fast_elu;
 mod network;
 
 use std::path::{Path, PathBuf};

@@ -96,7 +96,8 @@ impl Network {
 
     /// Loads ONNX from memory.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, PolicyError> {
-        let onnx = tract_onnx::onnx();
+        let mut onnx = tract_onnx::onnx();
+        onnx.op_register.insert("Elu", crate::fast_elu::elu);
         let proto = onnx
             .proto_model_for_read(&mut std::io::Cursor::new(bytes))
             .map_err(|e| PolicyError::NotOnnx(format!("{e:#}")))?;
