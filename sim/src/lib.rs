@@ -216,7 +216,7 @@ pub struct Sim {
     wheel_colliders: Vec<ColliderHandle>,
     base_colliders: Vec<ColliderHandle>,
     ee_colliders: Vec<ColliderHandle>,
-    robot_colliders: Vec<ColliderHandle>,
+    robot_collider_count: usize,
     ground: ColliderHandle,
     ee_frame: usize,
     tau: Vec<f64>,
@@ -299,7 +299,8 @@ impl Sim {
         let wheel_bodies: Vec<usize> = wheel_joints.iter().map(|&j| model.joints()[j].body).collect();
         let ee_frame = robot.ids.ee_frame;
         let ee_body = model.frames()[ee_frame].body;
-        let (mut base_colliders, mut ee_colliders, mut robot_colliders, mut ignored_meshes) = (vec![], vec![], vec![], vec![]);
+        let (mut base_colliders, mut ee_colliders, mut ignored_meshes) = (vec![], vec![], vec![]);
+        let mut robot_collider_count = 0;
         for c in model.collisions() {
             if wheel_bodies.contains(&c.body) {
                 continue;
@@ -336,7 +337,7 @@ impl Sim {
             if c.body == ee_body {
                 ee_colliders.push(h);
             }
-            robot_colliders.push(h);
+            robot_collider_count += 1;
         }
         let radius = robot.spec.wheel_radius_m;
         let mut wheel_colliders = Vec::new();
@@ -361,7 +362,7 @@ impl Sim {
                 .build();
             let h = world.colliders.insert_with_parent(collider, bodies[joint.body], &mut world.bodies);
             wheel_colliders.push(h);
-            robot_colliders.push(h);
+            robot_collider_count += 1;
         }
         let ground = world.colliders.insert(Self::ground_collider(&terrain, &settings));
 
@@ -408,7 +409,7 @@ impl Sim {
             wheel_colliders,
             base_colliders,
             ee_colliders,
-            robot_colliders,
+            robot_collider_count,
             ground,
             ee_frame,
             tau: vec![0.0; robot.model.joints().len()],
@@ -761,7 +762,7 @@ impl Sim {
 
     /// Number of robot colliders simulated (URDF primitives plus the wheel shapes).
     pub fn robot_collider_count(&self) -> usize {
-        self.robot_colliders.len()
+        self.robot_collider_count
     }
 
     /// Joint ids of the wheels (wheel group order).
