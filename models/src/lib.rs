@@ -47,7 +47,7 @@ pub use algorithms::{
     generalized_gravity, integrate, jacobian_center_of_mass, kinetic_energy, nonlinear_effects, rnea,
     update_frame_placements, ReferenceFrame,
 };
-pub use control::{ControlStatus, Controller, EeCommand, EpsRefSchedule, Measurement};
+pub use control::{ControlStatus, Controller, EeCommand, EpsRefSchedule, Measurement, PhaseVariable};
 pub use data::Data;
 pub use error::{ModelError, Result};
 pub use ik::{from_k, to_k, ArmIk, IkSettings};

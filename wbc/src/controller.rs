@@ -1,0 +1,404 @@
+//! The robot-side controller: measure -> formulate -> solve -> extract, with a defined fallback.
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+use wqm_models::{ControlStatus, Controller, EeCommand, Measurement, PhaseVariable, Robot};
+
+use crate::error::WbcError;
+use crate::formulation::{status_usable, Hqp, TaskRows, Wqp};
+use crate::kinematics::TickData;
+use crate::layout::Layout;
+use crate::plan::{Planner, References};
+use crate::qp::SolveFailure;
+use crate::settings::WbcSettings;
+use crate::tasks::{fill_task, torque_row, Structure, TaskConstants, TaskInput, TaskKind};
+
+/// Weighted (one QP) or hierarchical (strict priorities).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// One QP, tasks weighted.
+    Weighted,
+    /// A sequence of QPs, one per level of `hqp.levels`.
+    Hierarchical,
+}
+
+/// Solver outcome of a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolverOutcome {
+    /// Every QP solved to full accuracy.
+    Solved,
+    /// At least one QP ended `AlmostSolved` (reduced accuracy), accepted by the settings.
+    AlmostSolved,
+    /// A QP failed; the torques are the fallback's.
+    Failed,
+    /// The tick did not reach the solver (bad input); the torques are the fallback's.
+    NotRun,
+}
+
+/// Everything a tick reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WbcStatus {
+    /// Solver outcome.
+    pub outcome: SolverOutcome,
+    /// Clarabel's status of the last QP run (`Debug` name), e.g. `Solved`.
+    pub solver_status: &'static str,
+    /// Interior-point iterations, summed over the QPs of the tick.
+    pub iterations: u32,
+    /// Number of QPs solved this tick.
+    pub qps: usize,
+    /// Wall time of the solves, s (formulation excluded).
+    pub solve_time_s: f64,
+    /// Wall time of the whole tick, s.
+    pub tick_time_s: f64,
+    /// The seed's phase `D(eps_ref)`.
+    pub phase_d: f64,
+    /// `eps_ref` of the command.
+    pub eps_ref: f64,
+    /// Residual `||A x - b||` of each task (order of [`TaskKind::ALL`]).
+    pub residuals: [f64; 8],
+    /// Why the torques are the fallback's, if they are.
+    pub fallback: Option<String>,
+}
+
+impl Default for WbcStatus {
+    fn default() -> Self {
+        Self {
+            outcome: SolverOutcome::NotRun,
+            solver_status: "Unsolved",
+            iterations: 0,
+            qps: 0,
+            solve_time_s: 0.0,
+            tick_time_s: 0.0,
+            phase_d: 0.0,
+            eps_ref: 0.0,
+            residuals: [0.0; 8],
+            fallback: None,
+        }
+    }
+}
+
+impl WbcStatus {
+    /// Residual of the named task.
+    pub fn residual(&self, kind: TaskKind) -> f64 {
+        self.residuals[kind as usize]
+    }
+}
+
+fn status_name(s: clarabel::solver::SolverStatus) -> &'static str {
+    use clarabel::solver::SolverStatus as S;
+    match s {
+        S::Unsolved => "Unsolved",
+        S::Solved => "Solved",
+        S::PrimalInfeasible => "PrimalInfeasible",
+        S::DualInfeasible => "DualInfeasible",
+        S::AlmostSolved => "AlmostSolved",
+        S::AlmostPrimalInfeasible => "AlmostPrimalInfeasible",
+        S::AlmostDualInfeasible => "AlmostDualInfeasible",
+        S::MaxIterations => "MaxIterations",
+        S::MaxTime => "MaxTime",
+        S::NumericalError => "NumericalError",
+        S::InsufficientProgress => "InsufficientProgress",
+        S::CallbackTerminated => "CallbackTerminated",
+    }
+}
+
+enum Problem {
+    Weighted(Box<Wqp>),
+    Hierarchical(Box<Hqp>),
+}
+
+/// A whole-body QP controller for the 6D EE task; implements [`Controller`].
+pub struct WbcController {
+    name: String,
+    robot: Robot,
+    settings: WbcSettings,
+    tick: TickData,
+    planner: Planner,
+    constants: TaskConstants,
+    task_rows: TaskRows,
+    problem: Problem,
+    phys: Layout,
+    solution: DVector<f64>,
+    last_good: Vec<f64>,
+    fallback_ticks: u32,
+    status: WbcStatus,
+    effort: Vec<f64>,
+}
+
+impl WbcController {
+    /// A controller for `robot` in `mode`, with `settings` (validated here).
+    pub fn new(robot: &Robot, mode: Mode, settings: WbcSettings) -> Result<Self, WbcError> {
+        settings.validate().map_err(|message| WbcError::Settings { origin: "settings".to_string(), message })?;
+        let model = &robot.model;
+        if robot.ids.wheel.is_empty() {
+            return Err(WbcError::Structure { what: "wheels", expected: "at least one wheel".to_string(), found: "none".to_string() });
+        }
+        let st = Structure::new(robot);
+        let phys = Layout::new(model.nv(), robot.ids.wheel.len(), 0);
+        let task_rows = TaskRows::new(robot, &st, &phys);
+        let problem = match mode {
+            Mode::Weighted => Problem::Weighted(Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
+            Mode::Hierarchical => Problem::Hierarchical(Box::new(Hqp::new(robot, &settings, &st, &task_rows))),
+        };
+        let phase = PhaseVariable {
+            mu: settings.phase.mu_arm_spans * robot.spec.arm_span_m,
+            l: settings.phase.l_arm_spans * robot.spec.arm_span_m,
+        };
+        let nj = model.joints().len();
+        Ok(Self {
+            name: match mode {
+                Mode::Weighted => "wqp".to_string(),
+                Mode::Hierarchical => "hqp".to_string(),
+            },
+            robot: robot.clone(),
+            planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase),
+            constants: TaskConstants::new(robot)?,
+            tick: TickData::new(robot)?,
+            task_rows,
+            problem,
+            phys,
+            solution: DVector::zeros(phys.n()),
+            last_good: vec![0.0; nj],
+            fallback_ticks: 0,
+            status: WbcStatus::default(),
+            effort: model.joints().iter().map(|j| j.limits.effort).collect(),
+            settings,
+        })
+    }
+
+    /// Renames the controller (for tables).
+    pub fn with_name(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    /// The status of the last tick.
+    pub fn status(&self) -> &WbcStatus {
+        &self.status
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &WbcSettings {
+        &self.settings
+    }
+
+    /// This tick's model quantities (after a call).
+    pub fn tick_data(&self) -> &TickData {
+        &self.tick
+    }
+
+    /// The last QP solution over the physical layout `[vdot, f]` (after a solved tick).
+    pub fn solution(&self) -> &DVector<f64> {
+        &self.solution
+    }
+
+    /// The physical layout.
+    pub fn layout(&self) -> &Layout {
+        &self.phys
+    }
+
+    /// The stacked task rows of the last tick.
+    pub fn task_rows(&self) -> &TaskRows {
+        &self.task_rows
+    }
+
+    /// The planner (plan and references).
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    fn fallback(&mut self, v: &DVector<f64>, why: String, tau: &mut [f64]) -> ControlStatus {
+        self.fallback_ticks = self.fallback_ticks.saturating_add(1);
+        let decay = self.settings.fallback.decay.powi(self.fallback_ticks.min(100_000) as i32);
+        let kd = self.settings.fallback.damping_nm_s_rad;
+        for (k, j) in self.robot.model.joints().iter().enumerate() {
+            let qd = v.get(j.idx_v).copied().filter(|x| x.is_finite()).unwrap_or(0.0);
+            let t = decay * self.last_good[k] - kd * qd;
+            tau[k] = if t.is_finite() { t.clamp(-self.effort[k], self.effort[k]) } else { 0.0 };
+        }
+        self.status.fallback = Some(why.clone());
+        ControlStatus::Fallback(why)
+    }
+
+    fn references(&mut self, t_s: f64, command: &EeCommand) -> References {
+        let active: Vec<f64> = self.tick.contacts.iter().filter(|c| c.active).map(|c| c.point.z).collect();
+        let ground = if active.is_empty() { None } else { Some(active.iter().sum::<f64>() / active.len() as f64) };
+        self.planner.update(t_s, &self.tick.base.world_from_frame, command, ground)
+    }
+
+    fn run(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> Result<ControlStatus, String> {
+        self.status.outcome = SolverOutcome::NotRun;
+        let model = &self.robot.model;
+        let (nq, nv, nj) = (model.nq(), model.nv(), model.joints().len());
+        if m.q.len() != nq || m.v.len() != nv || tau.len() != nj {
+            return Err(format!(
+                "dimension: q {} (expected {}), v {} (expected {}), tau {} (expected {})",
+                m.q.len(),
+                nq,
+                m.v.len(),
+                nv,
+                tau.len(),
+                nj
+            ));
+        }
+        if m.q.iter().chain(m.v.iter()).any(|x| !x.is_finite()) {
+            return Err("non-finite state".to_string());
+        }
+        let t = &command.world_from_target;
+        if t.translation.iter().chain(t.rotation.iter()).any(|x| !x.is_finite()) || !command.eps_ref.is_finite() {
+            return Err("non-finite command".to_string());
+        }
+        self.tick.update(&self.robot, m.q, m.v, m.wheel_contact).map_err(|e| e.to_string())?;
+        let refs = self.references(m.t_s, command);
+        self.status.phase_d = refs.phase_d;
+        self.status.eps_ref = refs.eps_ref;
+
+        // Formulate: every task writes its rows.
+        {
+            let inp = TaskInput {
+                robot: &self.robot,
+                settings: &self.settings,
+                tick: &self.tick,
+                refs: &refs,
+                constants: &self.constants,
+                layout: &self.phys,
+            };
+            for kind in TaskKind::ALL {
+                let r0 = self.task_rows.range[kind as usize].start;
+                fill_task(kind, &inp, r0, &mut self.task_rows.a, &mut self.task_rows.b);
+            }
+        }
+        let mut weights = [0.0; 8];
+        let mut active = [true; 8];
+        for kind in TaskKind::ALL {
+            let scale = kind.phase_scale(&refs);
+            weights[kind as usize] = kind.weight(&self.settings) * scale;
+            active[kind as usize] = scale >= self.settings.hqp.activation_min;
+        }
+
+        // Solve.
+        let mut iterations = 0;
+        let mut qps = 0;
+        let mut solve_time = 0.0;
+        let mut last_status = clarabel::solver::SolverStatus::Unsolved;
+        let mut almost = false;
+        let mut failed: Option<String> = None;
+        let settings = &self.settings;
+        let mut note = |level: usize, r: &Result<crate::qp::SolveReport, SolveFailure>| match r {
+            Ok(rep) => {
+                iterations += rep.iterations;
+                qps += 1;
+                solve_time += rep.time_s;
+                last_status = rep.status;
+                if rep.status == clarabel::solver::SolverStatus::AlmostSolved {
+                    almost = true;
+                }
+                if !status_usable(rep.status, settings) && failed.is_none() {
+                    failed = Some(format!("QP {level}: {}", status_name(rep.status)));
+                }
+            }
+            Err(e) => {
+                if failed.is_none() {
+                    failed = Some(format!("QP {level}: {e:?}"));
+                }
+            }
+        };
+        let n = self.phys.n();
+        match &mut self.problem {
+            Problem::Weighted(w) => {
+                let r = w.solve(&self.robot, settings, &self.tick, &self.task_rows, &weights);
+                note(0, &r);
+                if failed.is_none() {
+                    self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
+                }
+            }
+            Problem::Hierarchical(h) => {
+                let r = h.solve(&self.robot, settings, &self.tick, &self.task_rows, &weights, &active, &mut note);
+                if let Err(e) = r {
+                    failed.get_or_insert(format!("{e:?}"));
+                }
+                if failed.is_none() {
+                    self.solution.copy_from(h.solution());
+                }
+            }
+        }
+        self.status.iterations = iterations;
+        self.status.qps = qps;
+        self.status.solve_time_s = solve_time;
+        self.status.solver_status = status_name(last_status);
+        if let Some(why) = failed {
+            self.status.outcome = SolverOutcome::Failed;
+            return Err(why);
+        }
+        self.status.outcome = if almost { SolverOutcome::AlmostSolved } else { SolverOutcome::Solved };
+
+        // Extract: tau = M_j vdot + h_j - J_c,j' f.
+        for (k, j) in self.robot.model.joints().iter().enumerate() {
+            let mut t = 0.0;
+            let x = &self.solution;
+            let h = torque_row(&self.tick, &self.phys, j.idx_v, |c, v| t += v * x[c]);
+            let t = t + h;
+            if !t.is_finite() {
+                return Err(format!("non-finite torque at joint '{}'", j.name));
+            }
+            if t.abs() > 1.05 * self.effort[k] {
+                return Err(format!("torque {t:.3} N m at joint '{}' beyond its limit {}", j.name, self.effort[k]));
+            }
+            tau[k] = t.clamp(-self.effort[k], self.effort[k]);
+        }
+        for kind in TaskKind::ALL {
+            let mut sq = 0.0;
+            for r in self.task_rows.range[kind as usize].clone() {
+                let mut ax = 0.0;
+                for c in 0..n {
+                    ax += self.task_rows.a[(r, c)] * self.solution[c];
+                }
+                sq += (ax - self.task_rows.b[r]).powi(2);
+            }
+            self.status.residuals[kind as usize] = sq.sqrt();
+        }
+        Ok(ControlStatus::Ok)
+    }
+}
+
+impl Controller for WbcController {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn reset(&mut self, m: &Measurement<'_>) {
+        self.planner.reset();
+        self.fallback_ticks = 0;
+        self.status = WbcStatus::default();
+        self.last_good.fill(0.0);
+        // Warm the model buffers (and the solver's pattern) with the measured state; the first
+        // fallback, if any, then holds zero torques plus damping.
+        let _ = self.tick.update(&self.robot, m.q, m.v, m.wheel_contact);
+    }
+
+    fn control(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> ControlStatus {
+        let start = Instant::now();
+        self.status.fallback = None;
+        let out = match self.run(m, command, tau) {
+            Ok(s) => {
+                self.fallback_ticks = 0;
+                self.last_good.copy_from_slice(tau);
+                s
+            }
+            Err(why) => {
+                if self.status.outcome == SolverOutcome::Solved || self.status.outcome == SolverOutcome::AlmostSolved {
+                    self.status.outcome = SolverOutcome::Failed;
+                }
+                if tau.len() == self.last_good.len() {
+                    self.fallback(m.v, why, tau)
+                } else {
+                    self.status.fallback = Some(why.clone());
+                    ControlStatus::Fallback(why)
+                }
+            }
+        };
+        self.status.tick_time_s = start.elapsed().as_secs_f64();
+        out
+    }
+}

@@ -1,0 +1,623 @@
+//! Stage 3 of a tick, "formulate and solve": the physics constraints shared by every problem,
+//! the weighted QP and the hierarchy of QPs.
+//!
+//! Rows of every problem, in cone order:
+//!
+//! ```text
+//! zero:    M_b vdot - J_cb' f = -h_b                      floating-base equations of motion (6)
+//!          J_ci vdot = -Jdot_ci v - k v_ci                rolling without slip, wheel i in contact (3)
+//!          f_i = 0                                        wheel i out of contact (same 3 rows)
+//!          A_t x = A_t x*                                 (HQP) tasks of the levels above
+//! nonneg:  -f_iz <= -f_min,  f_iz <= f_max                normal force bounds
+//!          [pyramid rows |f_ix|, |f_iy| <= mu/sqrt2 f_iz]
+//!          +-(M_j vdot - J_cj' f) <= tau_max,j -+ h_j     torque limits of all actuators
+//!          +-qdd_j - w_j <= +-bound_j                     joint position/velocity limits (slack w)
+//!          -w <= 0
+//! soc:     ||(f_ix, f_iy)|| <= mu f_iz                    exact friction cones
+//! ```
+//!
+//! Contacts switch through values only (a wheel out of contact gets `f_i = 0` and relaxed
+//! bounds), so the sparsity pattern never changes.
+
+use nalgebra::{DMatrix, DVector};
+use wqm_models::Robot;
+
+use crate::kinematics::TickData;
+use crate::layout::Layout;
+use crate::qp::{ConeRows, FixedQp, SolveFailure, SolveReport};
+use crate::settings::{ConeKind, WbcSettings};
+use crate::tasks::{task_columns, torque_row, Structure, TaskKind};
+
+/// Row ranges of the physics constraints inside a problem.
+#[derive(Clone, Copy, Debug)]
+pub struct PhysicsRows {
+    /// First equation-of-motion row.
+    pub eom: usize,
+    /// First rolling row.
+    pub rolling: usize,
+    /// First carried task row (HQP) and how many.
+    pub carried: (usize, usize),
+    /// First normal-force bound row.
+    pub force_bounds: usize,
+    /// First pyramid row (if pyramid).
+    pub pyramid: usize,
+    /// First torque-limit row.
+    pub torque: usize,
+    /// First joint-limit row.
+    pub joint_limits: usize,
+    /// First slack-sign row.
+    pub slack_sign: usize,
+    /// First cone row.
+    pub cones: usize,
+    /// Cone row counts.
+    pub counts: ConeRows,
+}
+
+impl PhysicsRows {
+    /// Rows for `layout` with `carried` extra equality rows.
+    pub fn new(layout: &Layout, robot: &Robot, cone: ConeKind, carried: usize) -> Self {
+        let nc = layout.n_contacts();
+        let nj = robot.model.joints().len();
+        let eom = 0;
+        let rolling = 6;
+        let carried_start = rolling + 3 * nc;
+        let zero = carried_start + carried;
+        let force_bounds = zero;
+        let pyramid = force_bounds + 2 * nc;
+        let torque = pyramid + if cone == ConeKind::Pyramid { 4 * nc } else { 0 };
+        let joint_limits = torque + 2 * nj;
+        let slack_sign = joint_limits + 2 * nj;
+        let cones = slack_sign + layout.n_slack();
+        let counts = ConeRows {
+            zero,
+            nonneg: cones - zero,
+            soc3: if cone == ConeKind::Soc { nc } else { 0 },
+        };
+        Self { eom, rolling, carried: (carried_start, carried), force_bounds, pyramid, torque, joint_limits, slack_sign, cones, counts }
+    }
+}
+
+/// The structural pattern of the physics rows (row-major `m x n`), carried rows taken from
+/// `carried_cols` (one column mask per carried row).
+pub fn physics_pattern(
+    robot: &Robot,
+    st: &Structure,
+    layout: &Layout,
+    rows: &PhysicsRows,
+    cone: ConeKind,
+    carried_cols: &[Vec<bool>],
+) -> Vec<bool> {
+    let n = layout.n();
+    let m = rows.counts.m();
+    let mut mask = vec![false; m * n];
+    let mut set = |r: usize, c: usize| mask[r * n + c] = true;
+    let nc = layout.n_contacts();
+    let model = &robot.model;
+    for k in 0..6 {
+        let cols = st.torque_row_columns(&layout.without_slacks(), k);
+        for (c, &on) in cols.iter().enumerate() {
+            if on {
+                set(rows.eom + k, c);
+            }
+        }
+    }
+    for i in 0..nc {
+        let body = model.joints()[robot.ids.wheel[i]].body;
+        let cols = st.frame_columns(&layout.without_slacks(), body);
+        for axis in 0..3 {
+            for (c, &on) in cols.iter().enumerate() {
+                if on {
+                    set(rows.rolling + 3 * i + axis, c);
+                }
+            }
+            set(rows.rolling + 3 * i + axis, layout.force(i).start + axis);
+        }
+    }
+    for (k, cols) in carried_cols.iter().enumerate() {
+        for (c, &on) in cols.iter().enumerate() {
+            if on {
+                set(rows.carried.0 + k, c);
+            }
+        }
+    }
+    for i in 0..nc {
+        let fz = layout.force(i).start + 2;
+        set(rows.force_bounds + 2 * i, fz);
+        set(rows.force_bounds + 2 * i + 1, fz);
+        if cone == ConeKind::Pyramid {
+            for k in 0..4 {
+                set(rows.pyramid + 4 * i + k, fz);
+                set(rows.pyramid + 4 * i + k, layout.force(i).start + k / 2);
+            }
+        } else {
+            set(rows.cones + 3 * i, fz);
+            set(rows.cones + 3 * i + 1, layout.force(i).start);
+            set(rows.cones + 3 * i + 2, layout.force(i).start + 1);
+        }
+    }
+    for (k, j) in model.joints().iter().enumerate() {
+        let cols = st.torque_row_columns(&layout.without_slacks(), j.idx_v);
+        for (c, &on) in cols.iter().enumerate() {
+            if on {
+                set(rows.torque + 2 * k, c);
+                set(rows.torque + 2 * k + 1, c);
+            }
+        }
+        set(rows.joint_limits + 2 * k, j.idx_v);
+        set(rows.joint_limits + 2 * k + 1, j.idx_v);
+        if layout.n_slack() > 0 {
+            set(rows.joint_limits + 2 * k, layout.slack(k));
+            set(rows.joint_limits + 2 * k + 1, layout.slack(k));
+        }
+    }
+    for k in 0..layout.n_slack() {
+        set(rows.slack_sign + k, layout.slack(k));
+    }
+    mask
+}
+
+/// Acceleration bounds `(lower, upper)` of joint `k` (model order) from its position and
+/// velocity limits over the horizon.
+pub fn joint_acceleration_bounds(robot: &Robot, s: &WbcSettings, tick: &TickData, k: usize) -> (f64, f64) {
+    let j = &robot.model.joints()[k];
+    let q = tick.q[j.idx_q];
+    let qd = tick.v[j.idx_v];
+    let h = s.limits.horizon_s;
+    let amax = s.limits.joint_acc_max_rad_s2;
+    let vmax = j.limits.velocity * s.limits.velocity_fraction;
+    let mut lo = ((-vmax - qd) / h).max(-amax);
+    let mut hi = ((vmax - qd) / h).min(amax);
+    if j.limits.upper.is_finite() {
+        hi = hi.min(2.0 * (j.limits.upper - q - qd * h) / (h * h));
+    }
+    if j.limits.lower.is_finite() {
+        lo = lo.max(2.0 * (j.limits.lower - q - qd * h) / (h * h));
+    }
+    (lo, hi)
+}
+
+/// Writes the physics rows' values into `qp.a`, `qp.b`. `slack_values` widens the joint-limit
+/// rows when the problem carries no slack variables (the HQP below level 0).
+pub fn fill_physics(
+    robot: &Robot,
+    s: &WbcSettings,
+    tick: &TickData,
+    layout: &Layout,
+    rows: &PhysicsRows,
+    slack_values: Option<&[f64]>,
+    a: &mut DMatrix<f64>,
+    b: &mut DVector<f64>,
+) {
+    let phys = layout.without_slacks();
+    let nc = layout.n_contacts();
+    let model = &robot.model;
+    // Equations of motion, base rows.
+    for k in 0..6 {
+        let row = rows.eom + k;
+        let h = torque_row(tick, &phys, k, |c, v| a[(row, c)] = v);
+        b[row] = -h;
+    }
+    // Rolling, or zero force out of contact.
+    for (i, c) in tick.contacts.iter().enumerate() {
+        for axis in 0..3 {
+            let row = rows.rolling + 3 * i + axis;
+            for col in phys.vdot() {
+                a[(row, col)] = if c.active { c.jacobian[(axis, col)] } else { 0.0 };
+            }
+            a[(row, layout.force(i).start + axis)] = if c.active { 0.0 } else { 1.0 };
+            b[row] = if c.active { -c.bias[axis] - s.contact.slip_velocity_gain * c.velocity[axis] } else { 0.0 };
+        }
+    }
+    // Normal force bounds, pyramids and cones.
+    let mu = s.contact.friction;
+    for (i, c) in tick.contacts.iter().enumerate() {
+        let f = layout.force(i).start;
+        let fz = f + 2;
+        a[(rows.force_bounds + 2 * i, fz)] = -1.0;
+        b[rows.force_bounds + 2 * i] = if c.active { -s.contact.normal_force_min_n } else { 1.0 };
+        a[(rows.force_bounds + 2 * i + 1, fz)] = 1.0;
+        b[rows.force_bounds + 2 * i + 1] = s.contact.normal_force_max_n;
+        match s.contact.cone {
+            ConeKind::Pyramid => {
+                let mu_p = mu / std::f64::consts::SQRT_2;
+                for k in 0..4 {
+                    let row = rows.pyramid + 4 * i + k;
+                    a[(row, f + k / 2)] = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    a[(row, fz)] = -mu_p;
+                    b[row] = if c.active { 0.0 } else { 1.0 };
+                }
+            }
+            ConeKind::Soc => {
+                let row = rows.cones + 3 * i;
+                a[(row, fz)] = -mu;
+                a[(row + 1, f)] = -1.0;
+                a[(row + 2, f + 1)] = -1.0;
+                b[row] = if c.active { 0.0 } else { 1.0 };
+                b[row + 1] = 0.0;
+                b[row + 2] = 0.0;
+            }
+        }
+    }
+    debug_assert_eq!(nc, tick.contacts.len());
+    // Torque limits and joint limits.
+    for (k, j) in model.joints().iter().enumerate() {
+        let (r_up, r_lo) = (rows.torque + 2 * k, rows.torque + 2 * k + 1);
+        let h = torque_row(tick, &phys, j.idx_v, |c, v| {
+            a[(r_up, c)] = v;
+            a[(r_lo, c)] = -v;
+        });
+        let limit = j.limits.effort * s.torque.limit_fraction;
+        b[r_up] = limit - h;
+        b[r_lo] = limit + h;
+        let (lo, hi) = joint_acceleration_bounds(robot, s, tick, k);
+        let (j_up, j_lo) = (rows.joint_limits + 2 * k, rows.joint_limits + 2 * k + 1);
+        a[(j_up, j.idx_v)] = 1.0;
+        a[(j_lo, j.idx_v)] = -1.0;
+        let widen = slack_values.map_or(0.0, |w| w[k]);
+        b[j_up] = hi + widen;
+        b[j_lo] = -lo + widen;
+        if layout.n_slack() > 0 {
+            a[(j_up, layout.slack(k))] = -1.0;
+            a[(j_lo, layout.slack(k))] = -1.0;
+        }
+    }
+    for k in 0..layout.n_slack() {
+        a[(rows.slack_sign + k, layout.slack(k))] = -1.0;
+        b[rows.slack_sign + k] = 0.0;
+    }
+}
+
+/// The stacked rows of all tasks for one tick (physical columns).
+pub struct TaskRows {
+    /// Rows of all tasks.
+    pub a: DMatrix<f64>,
+    /// Right-hand sides.
+    pub b: DVector<f64>,
+    /// Row range of each task (indexed by `TaskKind as usize`).
+    pub range: Vec<std::ops::Range<usize>>,
+    /// Column masks of each row.
+    pub cols: Vec<Vec<bool>>,
+}
+
+impl TaskRows {
+    /// Buffers for all tasks of `robot`.
+    pub fn new(robot: &Robot, st: &Structure, phys: &Layout) -> Self {
+        let mut range = Vec::new();
+        let mut cols = Vec::new();
+        let mut r = 0;
+        for kind in TaskKind::ALL {
+            let d = kind.dim(robot);
+            range.push(r..r + d);
+            cols.extend(task_columns(kind, robot, st, phys));
+            r += d;
+        }
+        Self { a: DMatrix::zeros(r, phys.n()), b: DVector::zeros(r), range, cols }
+    }
+}
+
+/// Adds `2 w A'A` and `-2 w A'b` of a task's rows to `p` and `q` (physical block).
+pub fn add_objective(rows: &TaskRows, kind: TaskKind, weight: f64, p: &mut DMatrix<f64>, q: &mut DVector<f64>) {
+    if weight <= 0.0 {
+        return;
+    }
+    let range = rows.range[kind as usize].clone();
+    let n = rows.a.ncols();
+    for r in range {
+        let cols = &rows.cols[r];
+        let br = rows.b[r];
+        for i in 0..n {
+            if !cols[i] {
+                continue;
+            }
+            let ai = rows.a[(r, i)];
+            if ai == 0.0 {
+                continue;
+            }
+            q[i] -= 2.0 * weight * ai * br;
+            for j in i..n {
+                if cols[j] {
+                    p[(i, j)] += 2.0 * weight * ai * rows.a[(r, j)];
+                }
+            }
+        }
+    }
+}
+
+/// `P` pattern of an objective made of the given tasks' rows (row-major `n x n`, physical
+/// block in the top-left corner of an `n`-variable problem).
+pub fn objective_pattern(rows: &TaskRows, kinds: &[TaskKind], n: usize) -> Vec<bool> {
+    let mut mask = vec![false; n * n];
+    for &kind in kinds {
+        for r in rows.range[kind as usize].clone() {
+            let cols = &rows.cols[r];
+            for i in 0..cols.len() {
+                if !cols[i] {
+                    continue;
+                }
+                for j in i..cols.len() {
+                    if cols[j] {
+                        mask[i * n + j] = true;
+                    }
+                }
+            }
+        }
+    }
+    mask
+}
+
+/// The outcome of one problem (WQP) or one level (HQP).
+pub type LevelResult = Result<SolveReport, SolveFailure>;
+
+/// One weighted QP over all tasks, with the joint-limit slacks.
+pub struct Wqp {
+    layout: Layout,
+    rows: PhysicsRows,
+    /// The QP.
+    pub qp: FixedQp,
+}
+
+impl Wqp {
+    /// The weighted problem for `robot`.
+    pub fn new(robot: &Robot, s: &WbcSettings, st: &Structure, task_rows: &TaskRows) -> Self {
+        let nj = robot.model.joints().len();
+        let layout = Layout::new(robot.model.nv(), robot.ids.wheel.len(), nj);
+        let rows = PhysicsRows::new(&layout, robot, s.contact.cone, 0);
+        let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &[]);
+        let p_mask = objective_pattern(task_rows, &TaskKind::ALL, layout.n());
+        let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
+        Self { layout, rows, qp }
+    }
+
+    /// The layout (with slacks).
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// Formulates and solves; the physical part of the solution is `qp.solution()[..40]`.
+    pub fn solve(
+        &mut self,
+        robot: &Robot,
+        s: &WbcSettings,
+        tick: &TickData,
+        task_rows: &TaskRows,
+        weights: &[f64; 8],
+    ) -> LevelResult {
+        let qp = &mut self.qp;
+        qp.p.fill(0.0);
+        qp.q.fill(0.0);
+        for kind in TaskKind::ALL {
+            add_objective(task_rows, kind, weights[kind as usize], &mut qp.p, &mut qp.q);
+        }
+        let n_phys = self.layout.without_slacks().n();
+        for i in 0..n_phys {
+            qp.p[(i, i)] += 2.0 * s.solver.regularization;
+        }
+        for k in 0..self.layout.n_slack() {
+            let c = self.layout.slack(k);
+            qp.p[(c, c)] += 2.0 * s.limits.slack_weight;
+        }
+        qp.a.fill(0.0);
+        fill_physics(robot, s, tick, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
+        qp.solve()
+    }
+}
+
+/// One level of the hierarchy.
+struct Level {
+    tasks: Vec<TaskKind>,
+    layout: Layout,
+    rows: PhysicsRows,
+    /// Tasks of the levels above, carried as equalities (row ranges in `TaskRows`).
+    carried: Vec<TaskKind>,
+    qp: FixedQp,
+}
+
+/// Strict priorities as a sequence of QPs (the HoQp scheme of legged_control). Level 0 is the
+/// physics with the joint-limit slacks minimised; each level below minimises its own tasks
+/// while keeping every level above at its optimum and the limits at the slacks level 0 found.
+///
+/// "Optimal in the null space of the levels above" is imposed as `A_t x = A_t x*` for every
+/// task row `t` above (with `x*` the optimum so far) rather than by substituting
+/// `x = x* + Z z` with a dense null-space basis `Z`: the two are the same set, and the
+/// equality form keeps the sparse pattern of the Jacobians. Rows that are linearly dependent
+/// on earlier ones (the stack over-determines `x` at the lowest levels) are dropped each tick
+/// by a rank-revealing Gram-Schmidt pass, so the zero cone stays full rank.
+pub struct Hqp {
+    levels: Vec<Level>,
+    /// Level 0 (physics and slacks).
+    level0: FixedQp,
+    layout0: Layout,
+    rows0: PhysicsRows,
+    basis: DMatrix<f64>,
+    scratch: DVector<f64>,
+    x_star: DVector<f64>,
+    slack: Vec<f64>,
+}
+
+impl Hqp {
+    /// The hierarchy of `s.hqp.levels` for `robot`.
+    pub fn new(robot: &Robot, s: &WbcSettings, st: &Structure, task_rows: &TaskRows) -> Self {
+        let nj = robot.model.joints().len();
+        let nc = robot.ids.wheel.len();
+        let layout0 = Layout::new(robot.model.nv(), nc, nj);
+        let rows0 = PhysicsRows::new(&layout0, robot, s.contact.cone, 0);
+        let a0 = physics_pattern(robot, st, &layout0, &rows0, s.contact.cone, &[]);
+        let level0 = FixedQp::new(layout0.n(), rows0.counts, vec![false; layout0.n() * layout0.n()], a0, &s.solver);
+        let phys = layout0.without_slacks();
+        let mut levels = Vec::new();
+        let mut above: Vec<TaskKind> = Vec::new();
+        for names in &s.hqp.levels {
+            let tasks: Vec<TaskKind> = names.iter().filter_map(|n| TaskKind::from_name(n)).collect();
+            let carried_cols: Vec<Vec<bool>> =
+                above.iter().flat_map(|k| task_rows.range[*k as usize].clone().map(|r| task_rows.cols[r].clone())).collect();
+            let rows = PhysicsRows::new(&phys, robot, s.contact.cone, carried_cols.len());
+            let a_mask = physics_pattern(robot, st, &phys, &rows, s.contact.cone, &carried_cols);
+            let p_mask = objective_pattern(task_rows, &tasks, phys.n());
+            let qp = FixedQp::new(phys.n(), rows.counts, p_mask, a_mask, &s.solver);
+            levels.push(Level { tasks: tasks.clone(), layout: phys, rows, carried: above.clone(), qp });
+            above.extend(tasks);
+        }
+        let n = phys.n();
+        Self {
+            levels,
+            level0,
+            layout0,
+            rows0,
+            basis: DMatrix::zeros(n, n),
+            scratch: DVector::zeros(n),
+            x_star: DVector::zeros(n),
+            slack: vec![0.0; nj],
+        }
+    }
+
+    /// Number of levels below the physics.
+    pub fn n_levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// The optimum of the last level (physical layout).
+    pub fn solution(&self) -> &DVector<f64> {
+        &self.x_star
+    }
+
+    /// Joint-limit slacks found at level 0.
+    pub fn slacks(&self) -> &[f64] {
+        &self.slack
+    }
+
+    /// Solves every level; `active[k]` says whether task `k` takes part this tick (phase).
+    /// Calls `report(level, result)` for each level (0 = physics) and stops at the first
+    /// failure.
+    pub fn solve(
+        &mut self,
+        robot: &Robot,
+        s: &WbcSettings,
+        tick: &TickData,
+        task_rows: &TaskRows,
+        weights: &[f64; 8],
+        active: &[bool; 8],
+        mut report: impl FnMut(usize, &LevelResult),
+    ) -> Result<(), SolveFailure> {
+        // Level 0: physics, minimum slacks.
+        {
+            let qp = &mut self.level0;
+            qp.p.fill(0.0);
+            qp.q.fill(0.0);
+            for i in 0..self.layout0.without_slacks().n() {
+                qp.p[(i, i)] = 2.0 * s.solver.regularization;
+            }
+            for k in 0..self.layout0.n_slack() {
+                let c = self.layout0.slack(k);
+                qp.p[(c, c)] = 2.0;
+            }
+            qp.a.fill(0.0);
+            fill_physics(robot, s, tick, &self.layout0, &self.rows0, None, &mut qp.a, &mut qp.b);
+            let r = qp.solve();
+            report(0, &r);
+            let rep = r?;
+            if !status_usable(rep.status, s) {
+                return Ok(());
+            }
+            let sol = qp.solution();
+            let n = self.layout0.without_slacks().n();
+            self.x_star.as_mut_slice().copy_from_slice(&sol[..n]);
+            for k in 0..self.slack.len() {
+                // A hair of margin so that the levels below stay strictly feasible.
+                self.slack[k] = sol[self.layout0.slack(k)].max(0.0) + 1e-9;
+            }
+        }
+        for (li, level) in self.levels.iter_mut().enumerate() {
+            let qp = &mut level.qp;
+            qp.p.fill(0.0);
+            qp.q.fill(0.0);
+            for &kind in &level.tasks {
+                let w = if active[kind as usize] { weights[kind as usize] } else { 0.0 };
+                add_objective(task_rows, kind, w, &mut qp.p, &mut qp.q);
+            }
+            // Regularise around the optimum so far: the level's freedom is spent on its tasks.
+            for i in 0..level.layout.n() {
+                qp.p[(i, i)] += 2.0 * s.solver.regularization;
+                qp.q[i] -= 2.0 * s.solver.regularization * self.x_star[i];
+            }
+            qp.a.fill(0.0);
+            fill_physics(robot, s, tick, &level.layout, &level.rows, Some(&self.slack), &mut qp.a, &mut qp.b);
+            // Carried rows, with the dependent ones dropped. The basis starts from the hard
+            // equality rows (equations of motion and rolling).
+            let n = level.layout.n();
+            let mut rank = 0;
+            for r in 0..level.rows.carried.0 {
+                rank = orthonormalize_into(&mut self.basis, rank, &mut self.scratch, |c| qp.a[(r, c)], n);
+            }
+            let mut row = level.rows.carried.0;
+            for &kind in &level.carried {
+                for tr in task_rows.range[kind as usize].clone() {
+                    let on = active[kind as usize];
+                    let new_rank =
+                        if on { orthonormalize_into(&mut self.basis, rank, &mut self.scratch, |c| task_rows.a[(tr, c)], n) } else { rank };
+                    if new_rank > rank {
+                        let mut target = 0.0;
+                        for c in 0..n {
+                            let v = task_rows.a[(tr, c)];
+                            qp.a[(row, c)] = v;
+                            target += v * self.x_star[c];
+                        }
+                        qp.b[row] = target;
+                    } else {
+                        qp.b[row] = 0.0;
+                    }
+                    rank = new_rank;
+                    row += 1;
+                }
+            }
+            let r = qp.solve();
+            report(li + 1, &r);
+            let rep = r?;
+            if !status_usable(rep.status, s) {
+                return Ok(());
+            }
+            self.x_star.as_mut_slice().copy_from_slice(qp.solution());
+        }
+        Ok(())
+    }
+}
+
+/// Whether a Clarabel status gives torques we may use.
+pub fn status_usable(status: clarabel::solver::SolverStatus, s: &WbcSettings) -> bool {
+    use clarabel::solver::SolverStatus as S;
+    matches!(status, S::Solved) || (s.solver.accept_almost_solved && matches!(status, S::AlmostSolved))
+}
+
+/// Modified Gram-Schmidt step: orthogonalises the row given by `row(c)` against the first
+/// `rank` rows of `basis`; if what is left is not negligible (relative 1e-9), appends it
+/// normalised. Returns the new rank.
+fn orthonormalize_into(basis: &mut DMatrix<f64>, rank: usize, v: &mut DVector<f64>, row: impl Fn(usize) -> f64, n: usize) -> usize {
+    if rank >= basis.nrows() {
+        return rank;
+    }
+    let mut norm0 = 0.0;
+    for c in 0..n {
+        v[c] = row(c);
+        norm0 += v[c] * v[c];
+    }
+    let norm0 = norm0.sqrt();
+    if norm0 == 0.0 {
+        return rank;
+    }
+    for k in 0..rank {
+        let mut d = 0.0;
+        for c in 0..n {
+            d += basis[(k, c)] * v[c];
+        }
+        for c in 0..n {
+            v[c] -= d * basis[(k, c)];
+        }
+    }
+    let norm = v.norm();
+    if norm <= 1e-9 * norm0 {
+        return rank;
+    }
+    for c in 0..n {
+        basis[(rank, c)] = v[c] / norm;
+    }
+    rank + 1
+}

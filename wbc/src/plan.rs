@@ -1,0 +1,344 @@
+//! Stage 2 of a tick: the references the tasks track, from the command and the seed's phase.
+//!
+//! Loco-manipulation uses the seed's machinery so that the QP controllers and the policies see
+//! identical commands: `eps_ref = max(eps_0 - v t, 0)` comes with the command and
+//! `D(eps_ref; mu = 2 l_a, l = 2 l_a)` weights the EE task by `1 - D` and the arm stow task by
+//! `D`. When a target arrives that the arm cannot reach from where the robot stands, the
+//! planner picks a stance from which it can, and the trunk reference moves there as `eps_ref`
+//! falls: first the turn, then the drive, arriving when `D = 1/2`.
+//!
+//! Stance choice: the robot drives only along its heading (wheels roll; they do not steer),
+//! so the stance lies on the line to the target. Either it faces the target and stops
+//! `stance_distance_m` short of it, or it backs up past the target by `stance_distance_m`, so
+//! that the target ends up in front of the trunk either way; the option with the smaller turn
+//! wins. A target straight behind is therefore reached by reversing without turning.
+//!
+//! Turning: the wheels cannot steer, so yaw comes from skid steering. The rolling constraint is
+//! hard for every wheel in contact, so the QP itself never plans lateral slip: the yaw task
+//! asks for a rotation, and the QP produces it with differential wheel torques and leg motion;
+//! the physical wheels slip sideways as the ground allows. (See the crate note on what is
+//! measured about turning.)
+
+use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
+use wqm_models::{spatial::log3, EeCommand, PhaseVariable, SE3};
+
+use crate::settings::{DriveSettings, EeSettings};
+
+/// Yaw angle of a rotation (about world z).
+pub fn yaw_of(r: &Matrix3<f64>) -> f64 {
+    r[(1, 0)].atan2(r[(0, 0)])
+}
+
+/// Wraps an angle to (-pi, pi].
+pub fn wrap_angle(a: f64) -> f64 {
+    let mut x = a % std::f64::consts::TAU;
+    if x > std::f64::consts::PI {
+        x -= std::f64::consts::TAU;
+    } else if x <= -std::f64::consts::PI {
+        x += std::f64::consts::TAU;
+    }
+    x
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// One loco-mani plan: from the pose at the time the target arrived to the stance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plan {
+    /// Base xy when the plan started, m.
+    pub start_xy: Vector2<f64>,
+    /// Base yaw when the plan started, rad.
+    pub start_yaw: f64,
+    /// Stance xy, m.
+    pub stance_xy: Vector2<f64>,
+    /// Stance yaw (unwrapped relative to the start), rad.
+    pub stance_yaw: f64,
+    /// `eps_ref` when the plan started.
+    pub eps_0: f64,
+    /// Whether driving is needed at all.
+    pub drives: bool,
+}
+
+/// The references of one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct References {
+    /// `eps_ref` of the command.
+    pub eps_ref: f64,
+    /// The seed's phase `D(eps_ref)`.
+    pub phase_d: f64,
+    /// EE target.
+    pub ee_target: SE3,
+    /// Feed-forward EE twist of the reference (world-aligned), from successive targets.
+    pub ee_velocity: Vector6<f64>,
+    /// Feed-forward EE acceleration of the reference.
+    pub ee_acceleration: Vector6<f64>,
+    /// Trunk reference position, m.
+    pub trunk_xy: Vector2<f64>,
+    /// Trunk reference velocity, m/s.
+    pub trunk_velocity_xy: Vector2<f64>,
+    /// Trunk reference yaw, rad (unwrapped near the current yaw).
+    pub trunk_yaw: f64,
+    /// Trunk reference yaw rate, rad/s.
+    pub trunk_yaw_rate: f64,
+    /// Ground height under the wheels, m (mean of the contact points in contact).
+    pub ground_z: f64,
+}
+
+/// Turns commands into references; holds the plan and the feed-forward filter state.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    drive: DriveSettings,
+    ee: EeSettings,
+    phase: PhaseVariable,
+    plan: Option<Plan>,
+    last_t_s: Option<f64>,
+    last_target: Option<SE3>,
+    ee_velocity: Vector6<f64>,
+    ee_acceleration: Vector6<f64>,
+    trunk_xy: Vector2<f64>,
+    trunk_yaw: f64,
+    ground_z: f64,
+}
+
+impl Planner {
+    /// A planner with the given settings and phase variable.
+    pub fn new(drive: DriveSettings, ee: EeSettings, phase: PhaseVariable) -> Self {
+        Self {
+            drive,
+            ee,
+            phase,
+            plan: None,
+            last_t_s: None,
+            last_target: None,
+            ee_velocity: Vector6::zeros(),
+            ee_acceleration: Vector6::zeros(),
+            trunk_xy: Vector2::zeros(),
+            trunk_yaw: 0.0,
+            ground_z: 0.0,
+        }
+    }
+
+    /// Forgets the plan and the filters.
+    pub fn reset(&mut self) {
+        self.plan = None;
+        self.last_t_s = None;
+        self.last_target = None;
+        self.ee_velocity = Vector6::zeros();
+        self.ee_acceleration = Vector6::zeros();
+    }
+
+    /// The current plan, if a target has arrived.
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// Whether the arm can manipulate `target` from the base at `base_xy` without driving.
+    pub fn reachable_from(&self, base_xy: &Vector2<f64>, target: &Vector3<f64>) -> bool {
+        (target.xy() - base_xy).norm() <= self.drive.reach_m
+    }
+
+    /// References for time `t_s`, base placement `world_from_base`, the command, and the
+    /// ground height under the wheels (`None` when no wheel is in contact).
+    pub fn update(&mut self, t_s: f64, world_from_base: &SE3, command: &EeCommand, ground_z: Option<f64>) -> References {
+        let base_xy = world_from_base.translation.xy();
+        let base_yaw = yaw_of(&world_from_base.rotation);
+        let target = command.world_from_target;
+        let dt = self.last_t_s.map_or(0.0, |t0| (t_s - t0).max(0.0));
+        if let Some(z) = ground_z {
+            self.ground_z = z;
+        }
+
+        // A new plan when the target jumps (or on the first call).
+        let jumped = self
+            .last_target
+            .is_none_or(|last| (last.translation - target.translation).norm() > self.drive.replan_jump_m);
+        if jumped || self.plan.is_none() {
+            self.plan = Some(self.make_plan(&base_xy, base_yaw, &target.translation, command.eps_ref));
+            self.trunk_xy = base_xy;
+            self.trunk_yaw = base_yaw;
+            self.ee_velocity = Vector6::zeros();
+            self.ee_acceleration = Vector6::zeros();
+        } else if dt > 0.0 {
+            if let Some(last) = self.last_target {
+                // Feed-forward of the reference trajectory, by differences of successive targets.
+                let lin = (target.translation - last.translation) / dt;
+                let ang = log3(&(target.rotation * last.rotation.transpose())) / dt;
+                let mut vel = Vector6::zeros();
+                vel.fixed_rows_mut::<3>(0).copy_from(&lin);
+                vel.fixed_rows_mut::<3>(3).copy_from(&ang);
+                let alpha = dt / (self.ee.feedforward_filter_s + dt);
+                let new_vel = self.ee_velocity + alpha * (vel - self.ee_velocity);
+                let acc = (new_vel - self.ee_velocity) / dt;
+                self.ee_acceleration += alpha * (acc - self.ee_acceleration);
+                self.ee_velocity = new_vel;
+            }
+        }
+        self.last_target = Some(target);
+        self.last_t_s = Some(t_s);
+
+        let phase_d = self.phase.d(command.eps_ref);
+        let (goal_xy, goal_yaw) = self.scheduled(command.eps_ref);
+        // Rate-limit the reference so that it never asks for more than the set speeds.
+        let prev_xy = self.trunk_xy;
+        let prev_yaw = self.trunk_yaw;
+        let step = goal_xy - self.trunk_xy;
+        let max_step = self.drive.max_speed_mps * dt;
+        self.trunk_xy += if step.norm() > max_step && step.norm() > 0.0 { step * (max_step / step.norm()) } else { step };
+        let dyaw = goal_yaw - self.trunk_yaw;
+        let max_dyaw = self.drive.max_yaw_rate_rad_s * dt;
+        self.trunk_yaw += dyaw.clamp(-max_dyaw, max_dyaw);
+        let (trunk_velocity_xy, trunk_yaw_rate) =
+            if dt > 0.0 { ((self.trunk_xy - prev_xy) / dt, (self.trunk_yaw - prev_yaw) / dt) } else { (Vector2::zeros(), 0.0) };
+        References {
+            eps_ref: command.eps_ref,
+            phase_d,
+            ee_target: target,
+            ee_velocity: self.ee_velocity,
+            ee_acceleration: self.ee_acceleration,
+            trunk_xy: self.trunk_xy,
+            trunk_velocity_xy,
+            // Unwrapped next to the current yaw, so that the PD error is the short way round.
+            trunk_yaw: base_yaw + wrap_angle(self.trunk_yaw - base_yaw),
+            trunk_yaw_rate,
+            ground_z: self.ground_z,
+        }
+    }
+
+    fn make_plan(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &Vector3<f64>, eps_0: f64) -> Plan {
+        let hold = Plan { start_xy: *base_xy, start_yaw: base_yaw, stance_xy: *base_xy, stance_yaw: base_yaw, eps_0, drives: false };
+        if self.reachable_from(base_xy, target) {
+            return hold;
+        }
+        let to_target = target.xy() - base_xy;
+        let dist = to_target.norm();
+        let u = to_target / dist;
+        let facing = u.y.atan2(u.x);
+        let turn_facing = wrap_angle(facing - base_yaw);
+        let turn_backing = wrap_angle(facing + std::f64::consts::PI - base_yaw);
+        let d = self.drive.stance_distance_m;
+        let (stance_xy, turn) = if turn_facing.abs() <= turn_backing.abs() {
+            (target.xy() - u * d, turn_facing)
+        } else {
+            (target.xy() + u * d, turn_backing)
+        };
+        // Facing a target closer than the stance distance would back away from it: stand still.
+        if turn_facing.abs() <= turn_backing.abs() && dist <= d {
+            return hold;
+        }
+        Plan { start_xy: *base_xy, start_yaw: base_yaw, stance_xy, stance_yaw: base_yaw + turn, eps_0, drives: true }
+    }
+
+    /// The scheduled (not yet rate-limited) trunk pose for `eps_ref`.
+    fn scheduled(&self, eps_ref: f64) -> (Vector2<f64>, f64) {
+        let Some(p) = self.plan else { return (self.trunk_xy, self.trunk_yaw) };
+        if !p.drives {
+            return (p.stance_xy, p.stance_yaw);
+        }
+        // Progress 0 -> 1 as eps_ref falls from eps_0 to mu (where D = 1/2).
+        let span = p.eps_0 - self.phase.mu;
+        let s = if span > 1e-9 { ((p.eps_0 - eps_ref) / span).clamp(0.0, 1.0) } else { 1.0 };
+        let turn = p.stance_yaw - p.start_yaw;
+        let turn_share = if turn.abs() > 0.05 { 0.3 } else { 0.0 };
+        let yaw = p.start_yaw + turn * if turn_share > 0.0 { smoothstep(s / turn_share) } else { 1.0 };
+        let drive = smoothstep((s - turn_share) / (1.0 - turn_share));
+        (p.start_xy + (p.stance_xy - p.start_xy) * drive, yaw)
+    }
+
+    /// Clips a vector to a norm (used for PD errors).
+    pub fn clip(v: Vector3<f64>, max_norm: f64) -> Vector3<f64> {
+        let n = v.norm();
+        if n > max_norm && n > 0.0 {
+            v * (max_norm / n)
+        } else {
+            v
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planner() -> Planner {
+        Planner::new(DriveSettings::default(), EeSettings::default(), PhaseVariable::from_arm_span(0.65))
+    }
+
+    fn command(x: f64, y: f64, eps_ref: f64) -> EeCommand {
+        EeCommand { world_from_target: SE3::new(Matrix3::identity(), Vector3::new(x, y, 0.8)), eps_ref }
+    }
+
+    #[test]
+    fn a_reachable_target_keeps_the_robot_where_it_stands() {
+        let mut p = planner();
+        let r = p.update(0.0, &SE3::identity(), &command(0.7, 0.1, 1.0), Some(0.0));
+        assert!(!p.plan().unwrap().drives);
+        assert_eq!(r.trunk_xy, Vector2::zeros());
+    }
+
+    #[test]
+    fn a_target_behind_is_reached_by_reversing_past_it_without_turning() {
+        let mut p = planner();
+        p.update(0.0, &SE3::identity(), &command(-3.0, 0.0, 6.0), Some(0.0));
+        let plan = *p.plan().unwrap();
+        assert!(plan.drives);
+        assert!((plan.stance_yaw - 0.0).abs() < 1e-12);
+        assert!((plan.stance_xy - Vector2::new(-3.75, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_target_to_the_side_turns_a_quarter_and_faces_it_or_backs_into_it() {
+        let mut p = planner();
+        p.update(0.0, &SE3::identity(), &command(0.0, 3.0, 6.0), Some(0.0));
+        let plan = *p.plan().unwrap();
+        assert!((plan.stance_yaw.abs() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // Either way the target is stance_distance ahead of the final heading.
+        let heading = Vector2::new(plan.stance_yaw.cos(), plan.stance_yaw.sin());
+        let ahead = Vector2::new(0.0, 3.0) - plan.stance_xy;
+        assert!((ahead - heading * 0.75).norm() < 1e-9, "{ahead:?} {heading:?}");
+    }
+
+    #[test]
+    fn the_trunk_reference_arrives_when_the_phase_is_one_half_and_never_exceeds_the_speed_limit() {
+        let mut p = planner();
+        let speed: f64 = 0.5;
+        let eps_0: f64 = 6.0;
+        let dt = 0.002;
+        let mut last = Vector2::zeros();
+        let mut t = 0.0;
+        let mut arrived_eps = None;
+        while t < 30.0 {
+            let eps = (eps_0 - speed * t).max(0.0);
+            let r = p.update(t, &SE3::identity(), &command(-3.0, 0.0, eps), Some(0.0));
+            assert!((r.trunk_xy - last).norm() <= 0.8 * dt + 1e-12);
+            last = r.trunk_xy;
+            if arrived_eps.is_none() && (r.trunk_xy - Vector2::new(-3.75, 0.0)).norm() < 1e-6 {
+                arrived_eps = Some(eps);
+            }
+            t += dt;
+        }
+        let e = arrived_eps.expect("the reference reached the stance");
+        assert!((e - 1.3).abs() < 0.05, "arrived at eps_ref {e}");
+    }
+
+    #[test]
+    fn a_moving_target_is_fed_forward_with_its_velocity() {
+        let mut p = planner();
+        let dt = 0.002;
+        let mut r = None;
+        for k in 0..500 {
+            let t = k as f64 * dt;
+            r = Some(p.update(t, &SE3::identity(), &command(0.6 + 0.1 * t, 0.0, 0.0), Some(0.0)));
+        }
+        let v = r.unwrap().ee_velocity;
+        assert!((v[0] - 0.1).abs() < 1e-6 && v.rows(1, 5).norm() < 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn wrap_angle_returns_the_short_way_round() {
+        assert!((wrap_angle(3.0 * std::f64::consts::PI / 2.0) + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((wrap_angle(-0.1) + 0.1).abs() < 1e-15);
+    }
+}

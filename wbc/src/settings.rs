@@ -1,0 +1,548 @@
+//! Controller settings: every gain, weight, priority and limit, read from TOML.
+//!
+//! Every table and field has a default (given in its doc line); unknown keys are refused so that
+//! a misspelled key fails loudly instead of silently keeping the default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::WbcError;
+
+/// All settings of the whole-body controllers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WbcSettings {
+    /// 6D EE pose task.
+    pub ee: EeSettings,
+    /// Trunk orientation (roll, pitch) and height task.
+    pub trunk: TrunkSettings,
+    /// Trunk motion for driving (x, y, yaw), following the loco-mani planner.
+    pub drive: DriveSettings,
+    /// Arm stow posture task (active in the locomotion phase).
+    pub arm_stow: JointTaskSettings,
+    /// Nominal wheel placement task (wheel centres at their stand positions in the base frame).
+    pub wheel_placement: WheelPlacementSettings,
+    /// Posture regularisation of all non-wheel joints toward the stand pose.
+    pub posture: JointTaskSettings,
+    /// Wheel contacts: rolling constraint, friction cones, force bounds, force regularisation.
+    pub contact: ContactSettings,
+    /// Joint torque regularisation and limits.
+    pub torque: TorqueSettings,
+    /// Joint position and velocity limits as acceleration bounds.
+    pub limits: LimitSettings,
+    /// The seed's phase variable `D(eps_ref; mu, l)`.
+    pub phase: PhaseSettings,
+    /// Strict priorities of the hierarchical controller.
+    pub hqp: HqpSettings,
+    /// Clarabel solver settings.
+    pub solver: SolverSettings,
+    /// What the controller does when a solve fails.
+    pub fallback: FallbackSettings,
+}
+
+impl Default for WbcSettings {
+    fn default() -> Self {
+        Self {
+            ee: EeSettings::default(),
+            trunk: TrunkSettings::default(),
+            drive: DriveSettings::default(),
+            arm_stow: JointTaskSettings { kp: 100.0, kd: 20.0, weight: 10.0 },
+            wheel_placement: WheelPlacementSettings::default(),
+            posture: JointTaskSettings { kp: 50.0, kd: 14.0, weight: 0.1 },
+            contact: ContactSettings::default(),
+            torque: TorqueSettings::default(),
+            limits: LimitSettings::default(),
+            phase: PhaseSettings::default(),
+            hqp: HqpSettings::default(),
+            solver: SolverSettings::default(),
+            fallback: FallbackSettings::default(),
+        }
+    }
+}
+
+/// 6D EE pose task: `J_ee vdot = a_ff + kp e + kd (v_ref - v_ee) - Jdot v`, world-aligned,
+/// with `e` the position error and the rotation log `log3(R_target R_ee')`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EeSettings {
+    /// Position stiffness, 1/s^2 (default 150).
+    pub kp_lin: f64,
+    /// Position damping, 1/s (default 25).
+    pub kd_lin: f64,
+    /// Orientation stiffness, 1/s^2 (default 150).
+    pub kp_ang: f64,
+    /// Orientation damping, 1/s (default 25).
+    pub kd_ang: f64,
+    /// Weight in the weighted QP, scaled by `1 - D` (default 100).
+    pub weight: f64,
+    /// Position error is clipped to this norm before the PD, m (default 0.15): a far target
+    /// pulls with bounded acceleration.
+    pub max_error_m: f64,
+    /// Rotation error is clipped to this angle before the PD, rad (default 0.5).
+    pub max_error_rad: f64,
+    /// Low-pass time constant of the reference velocity and acceleration estimated from
+    /// successive targets (the feed-forward), s (default 0.02).
+    pub feedforward_filter_s: f64,
+}
+
+impl Default for EeSettings {
+    fn default() -> Self {
+        Self {
+            kp_lin: 150.0,
+            kd_lin: 25.0,
+            kp_ang: 150.0,
+            kd_ang: 25.0,
+            weight: 100.0,
+            max_error_m: 0.15,
+            max_error_rad: 0.5,
+            feedforward_filter_s: 0.02,
+        }
+    }
+}
+
+/// Trunk roll, pitch and height task (world-aligned, base frame origin).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrunkSettings {
+    /// Height of the base frame above the ground under the wheels, m (default 0.51, the stand pose).
+    pub height_m: f64,
+    /// Height stiffness, 1/s^2 (default 100).
+    pub kp_height: f64,
+    /// Height damping, 1/s (default 20).
+    pub kd_height: f64,
+    /// Roll/pitch stiffness, 1/s^2 (default 100).
+    pub kp_rot: f64,
+    /// Roll/pitch damping, 1/s (default 20).
+    pub kd_rot: f64,
+    /// Weight in the weighted QP (default 20).
+    pub weight: f64,
+}
+
+impl Default for TrunkSettings {
+    fn default() -> Self {
+        Self { height_m: 0.51, kp_height: 100.0, kd_height: 20.0, kp_rot: 100.0, kd_rot: 20.0, weight: 20.0 }
+    }
+}
+
+/// Trunk x, y and yaw task following the loco-mani planner's reference.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriveSettings {
+    /// Horizontal position stiffness, 1/s^2 (default 20).
+    pub kp_xy: f64,
+    /// Horizontal velocity damping, 1/s (default 9).
+    pub kd_xy: f64,
+    /// Yaw stiffness, 1/s^2 (default 20).
+    pub kp_yaw: f64,
+    /// Yaw damping, 1/s (default 9).
+    pub kd_yaw: f64,
+    /// Weight in the weighted QP (default 10).
+    pub weight: f64,
+    /// Horizontal distance from the base origin to the target at the final stance, m
+    /// (default 0.75: the target is then within the arm's workspace in front of the trunk).
+    pub stance_distance_m: f64,
+    /// A target whose horizontal distance from the base origin is at most this is manipulated
+    /// without driving, m (default 1.0).
+    pub reach_m: f64,
+    /// A new plan starts when the target jumps by more than this between calls, m (default 0.25);
+    /// smaller motions (a moving target) are tracked by the EE task alone.
+    pub replan_jump_m: f64,
+    /// Largest speed of the trunk reference, m/s (default 0.8).
+    pub max_speed_mps: f64,
+    /// Largest yaw rate of the trunk reference, rad/s (default 0.8).
+    pub max_yaw_rate_rad_s: f64,
+    /// Horizontal position error clip, m (default 0.3).
+    pub max_error_m: f64,
+}
+
+impl Default for DriveSettings {
+    fn default() -> Self {
+        Self {
+            kp_xy: 20.0,
+            kd_xy: 9.0,
+            kp_yaw: 20.0,
+            kd_yaw: 9.0,
+            weight: 10.0,
+            stance_distance_m: 0.75,
+            reach_m: 1.0,
+            replan_jump_m: 0.25,
+            max_speed_mps: 0.8,
+            max_yaw_rate_rad_s: 0.8,
+            max_error_m: 0.3,
+        }
+    }
+}
+
+/// A joint-space PD task `qdd = kp (q_ref - q) - kd qd`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JointTaskSettings {
+    /// Stiffness, 1/s^2.
+    pub kp: f64,
+    /// Damping, 1/s.
+    pub kd: f64,
+    /// Weight in the weighted QP.
+    pub weight: f64,
+}
+
+impl Default for JointTaskSettings {
+    fn default() -> Self {
+        Self { kp: 50.0, kd: 14.0, weight: 1.0 }
+    }
+}
+
+/// Wheel centres toward their stand-pose positions in the base frame (x, y only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WheelPlacementSettings {
+    /// Stiffness, 1/s^2 (default 50).
+    pub kp: f64,
+    /// Damping, 1/s (default 14).
+    pub kd: f64,
+    /// Weight in the weighted QP (default 5).
+    pub weight: f64,
+}
+
+impl Default for WheelPlacementSettings {
+    fn default() -> Self {
+        Self { kp: 50.0, kd: 14.0, weight: 5.0 }
+    }
+}
+
+/// Friction cone approximation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConeKind {
+    /// The exact cone `||(f_x, f_y)|| <= mu f_z` as a Clarabel second-order cone.
+    Soc,
+    /// The inscribed pyramid `|f_x|, |f_y| <= mu / sqrt(2) f_z` (four linear rows), for comparison.
+    Pyramid,
+}
+
+/// Wheel contact settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContactSettings {
+    /// Friction coefficient assumed by the cones (default 0.5: below the tyre's 0.6 for margin).
+    pub friction: f64,
+    /// Cone approximation, `soc` or `pyramid` (default `soc`).
+    pub cone: ConeKind,
+    /// Smallest normal force of a wheel in contact, N (default 10).
+    pub normal_force_min_n: f64,
+    /// Largest normal force of a wheel, N (default 600).
+    pub normal_force_max_n: f64,
+    /// Gain of the contact-point velocity in the rolling constraint, 1/s (default 10): the
+    /// constraint asks `a_c = -k v_c`, which removes slip that integration leaves.
+    pub slip_velocity_gain: f64,
+    /// Weight of the force regularisation toward an even share of the weight (default 1e-3).
+    pub force_weight: f64,
+}
+
+impl Default for ContactSettings {
+    fn default() -> Self {
+        Self {
+            friction: 0.5,
+            cone: ConeKind::Soc,
+            normal_force_min_n: 10.0,
+            normal_force_max_n: 600.0,
+            slip_velocity_gain: 10.0,
+            force_weight: 1e-3,
+        }
+    }
+}
+
+/// Joint torque settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TorqueSettings {
+    /// Weight of the torque regularisation `||tau||^2` (default 1e-3).
+    pub weight: f64,
+    /// Fraction of each actuator's URDF effort limit the QP may use (default 0.95; the output is
+    /// always clipped to the full limit).
+    pub limit_fraction: f64,
+}
+
+impl Default for TorqueSettings {
+    fn default() -> Self {
+        Self { weight: 1e-3, limit_fraction: 0.95 }
+    }
+}
+
+/// Joint position and velocity limits as acceleration bounds over a short horizon `h`:
+/// `qdd <= 2 (q_max - q - qd h) / h^2` and `qdd <= (qd_max - qd) / h` (and the mirrored lower
+/// bounds), widened by a slack that the controller minimises first.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LimitSettings {
+    /// Horizon `h`, s (default 0.1).
+    pub horizon_s: f64,
+    /// Bound on any joint acceleration, rad/s^2 (default 500).
+    pub joint_acc_max_rad_s2: f64,
+    /// Fraction of the URDF velocity limit used (default 0.9).
+    pub velocity_fraction: f64,
+    /// Weight of the squared slacks in the weighted QP (default 1e4).
+    pub slack_weight: f64,
+}
+
+impl Default for LimitSettings {
+    fn default() -> Self {
+        Self { horizon_s: 0.1, joint_acc_max_rad_s2: 500.0, velocity_fraction: 0.9, slack_weight: 1e4 }
+    }
+}
+
+/// The seed's phase variable; `mu` and `l` in multiples of the robot's arm span `l_a`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PhaseSettings {
+    /// `mu / l_a` (default 2, the seed's recommendation).
+    pub mu_arm_spans: f64,
+    /// `l / l_a` (default 2, the seed's recommendation).
+    pub l_arm_spans: f64,
+}
+
+impl Default for PhaseSettings {
+    fn default() -> Self {
+        Self { mu_arm_spans: 2.0, l_arm_spans: 2.0 }
+    }
+}
+
+/// Task names understood in [`HqpSettings::levels`].
+pub const TASK_NAMES: [&str; 8] =
+    ["ee_pose", "trunk_posture", "drive", "arm_stow", "wheel_placement", "posture", "contact_force", "torque"];
+
+/// Strict priorities of the hierarchical QP.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HqpSettings {
+    /// Task names per level, highest priority first; within a level tasks are weighted by their
+    /// weights. Level 0, above all of these, is always the physics: equations of motion,
+    /// rolling, friction cones, force and torque bounds, and the joint-limit slacks.
+    /// Default: `[["trunk_posture"], ["ee_pose"], ["drive", "arm_stow", "wheel_placement"],
+    /// ["posture", "contact_force", "torque"]]`.
+    pub levels: Vec<Vec<String>>,
+    /// A phase-scaled task (`ee_pose` by `1 - D`, `arm_stow` by `D`) whose scale is below this
+    /// is left out of its level (default 0.05): strict priority ignores weights, so a task
+    /// only joins the hierarchy when its phase gives it a say.
+    pub activation_min: f64,
+}
+
+impl Default for HqpSettings {
+    fn default() -> Self {
+        let level = |names: &[&str]| names.iter().map(|s| s.to_string()).collect();
+        Self {
+            levels: vec![
+                level(&["trunk_posture"]),
+                level(&["ee_pose"]),
+                level(&["drive", "arm_stow", "wheel_placement"]),
+                level(&["posture", "contact_force", "torque"]),
+            ],
+            activation_min: 0.05,
+        }
+    }
+}
+
+/// Clarabel settings; the rest are Clarabel's defaults, with presolve and verbose off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverSettings {
+    /// Iteration limit per QP (default 50).
+    pub max_iter: u32,
+    /// Wall-time limit per QP, s (default 0.004): bounds the tick.
+    pub time_limit_s: f64,
+    /// Absolute and relative duality-gap and feasibility tolerance (default 1e-8).
+    pub tolerance: f64,
+    /// Accept Clarabel's `AlmostSolved` (reduced accuracy) as a solution (default true); the
+    /// torques are still checked for finiteness and limits.
+    pub accept_almost_solved: bool,
+    /// Rebuild the Clarabel problem every tick instead of updating its data (default false;
+    /// kept to measure which is faster).
+    pub rebuild_each_tick: bool,
+    /// Weight of the Tikhonov term `||x||^2` that makes every QP strictly convex (default 1e-6).
+    pub regularization: f64,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 50,
+            time_limit_s: 0.004,
+            tolerance: 1e-8,
+            accept_almost_solved: true,
+            rebuild_each_tick: false,
+            regularization: 1e-6,
+        }
+    }
+}
+
+/// Fallback when a solve fails or the input is bad: the last good torques, decayed, plus joint
+/// damping, clipped to the effort limits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FallbackSettings {
+    /// Factor applied to the held torques at each consecutive fallback tick (default 0.995).
+    pub decay: f64,
+    /// Joint damping added in fallback, N m s/rad (default 2).
+    pub damping_nm_s_rad: f64,
+}
+
+impl Default for FallbackSettings {
+    fn default() -> Self {
+        Self { decay: 0.995, damping_nm_s_rad: 2.0 }
+    }
+}
+
+impl WbcSettings {
+    /// Settings from TOML text; `name` names the source in errors. Missing keys keep their
+    /// defaults; unknown keys and invalid values are errors.
+    pub fn from_toml_str(text: &str, name: &str) -> Result<Self, WbcError> {
+        let s: Self = toml::from_str(text).map_err(|e| WbcError::Settings { origin: name.to_string(), message: e.to_string() })?;
+        s.validate().map_err(|message| WbcError::Settings { origin: name.to_string(), message })?;
+        Ok(s)
+    }
+
+    /// Settings from a TOML file.
+    pub fn from_toml_file(path: impl AsRef<std::path::Path>) -> Result<Self, WbcError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| WbcError::Settings { origin: path.display().to_string(), message: e.to_string() })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The settings as TOML (every field, defaults included).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks ranges; the message names the field and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        let nonneg: [(&str, f64); 25] = [
+            ("ee.kp_lin", self.ee.kp_lin),
+            ("ee.kd_lin", self.ee.kd_lin),
+            ("ee.kp_ang", self.ee.kp_ang),
+            ("ee.kd_ang", self.ee.kd_ang),
+            ("ee.weight", self.ee.weight),
+            ("trunk.kp_height", self.trunk.kp_height),
+            ("trunk.kd_height", self.trunk.kd_height),
+            ("trunk.kp_rot", self.trunk.kp_rot),
+            ("trunk.kd_rot", self.trunk.kd_rot),
+            ("trunk.weight", self.trunk.weight),
+            ("drive.kp_xy", self.drive.kp_xy),
+            ("drive.kd_xy", self.drive.kd_xy),
+            ("drive.kp_yaw", self.drive.kp_yaw),
+            ("drive.kd_yaw", self.drive.kd_yaw),
+            ("drive.weight", self.drive.weight),
+            ("arm_stow.weight", self.arm_stow.weight),
+            ("wheel_placement.weight", self.wheel_placement.weight),
+            ("posture.weight", self.posture.weight),
+            ("contact.force_weight", self.contact.force_weight),
+            ("contact.slip_velocity_gain", self.contact.slip_velocity_gain),
+            ("contact.normal_force_min_n", self.contact.normal_force_min_n),
+            ("torque.weight", self.torque.weight),
+            ("limits.slack_weight", self.limits.slack_weight),
+            ("solver.regularization", self.solver.regularization),
+            ("fallback.damping_nm_s_rad", self.fallback.damping_nm_s_rad),
+        ];
+        for (name, value) in nonneg {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(format!("{name} = {value}: expected a finite value >= 0"));
+            }
+        }
+        let positive: [(&str, f64); 12] = [
+            ("ee.max_error_m", self.ee.max_error_m),
+            ("ee.max_error_rad", self.ee.max_error_rad),
+            ("ee.feedforward_filter_s", self.ee.feedforward_filter_s),
+            ("trunk.height_m", self.trunk.height_m),
+            ("drive.max_speed_mps", self.drive.max_speed_mps),
+            ("drive.max_yaw_rate_rad_s", self.drive.max_yaw_rate_rad_s),
+            ("drive.max_error_m", self.drive.max_error_m),
+            ("contact.friction", self.contact.friction),
+            ("limits.horizon_s", self.limits.horizon_s),
+            ("limits.joint_acc_max_rad_s2", self.limits.joint_acc_max_rad_s2),
+            ("phase.mu_arm_spans", self.phase.mu_arm_spans),
+            ("phase.l_arm_spans", self.phase.l_arm_spans),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(format!("{name} = {value}: expected a finite value > 0"));
+            }
+        }
+        if self.contact.normal_force_max_n <= self.contact.normal_force_min_n {
+            return Err(format!(
+                "contact.normal_force_max_n = {} must exceed contact.normal_force_min_n = {}",
+                self.contact.normal_force_max_n, self.contact.normal_force_min_n
+            ));
+        }
+        let fractions = [
+            ("torque.limit_fraction", self.torque.limit_fraction),
+            ("limits.velocity_fraction", self.limits.velocity_fraction),
+            ("fallback.decay", self.fallback.decay),
+        ];
+        for (name, value) in fractions {
+            if !(value > 0.0 && value <= 1.0) {
+                return Err(format!("{name} = {value}: expected a value in (0, 1]"));
+            }
+        }
+        if !(self.solver.time_limit_s > 0.0) || self.solver.max_iter == 0 || !(self.solver.tolerance > 0.0) {
+            return Err("solver: time_limit_s, max_iter and tolerance must be > 0".to_string());
+        }
+        if !(0.0..1.0).contains(&self.hqp.activation_min) {
+            return Err(format!("hqp.activation_min = {}: expected a value in [0, 1)", self.hqp.activation_min));
+        }
+        let mut seen = Vec::new();
+        for level in &self.hqp.levels {
+            if level.is_empty() {
+                return Err("hqp.levels: a level is empty; remove it or name its tasks".to_string());
+            }
+            for name in level {
+                if !TASK_NAMES.contains(&name.as_str()) {
+                    return Err(format!("hqp.levels: unknown task '{name}'; valid tasks: {}", TASK_NAMES.join(", ")));
+                }
+                if seen.contains(name) {
+                    return Err(format!("hqp.levels: task '{name}' appears in more than one place"));
+                }
+                seen.push(name.clone());
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_toml() {
+        let s = WbcSettings::default();
+        s.validate().unwrap();
+        let back = WbcSettings::from_toml_str(&s.to_toml(), "round trip").unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn a_misspelled_key_is_refused_with_its_name() {
+        let err = WbcSettings::from_toml_str("[ee]\nkp_linear = 3.0\n", "user.toml").unwrap_err().to_string();
+        assert!(err.contains("kp_linear") && err.contains("user.toml"), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_task_in_the_hierarchy_lists_the_valid_ones() {
+        let err = WbcSettings::from_toml_str("[hqp]\nlevels = [[\"ee\"]]\n", "x").unwrap_err().to_string();
+        assert!(err.contains("unknown task 'ee'") && err.contains("ee_pose"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_field() {
+        let err = WbcSettings::from_toml_str("[contact]\nfriction = -1.0\n", "x").unwrap_err().to_string();
+        assert!(err.contains("contact.friction"), "{err}");
+        let err = WbcSettings::from_toml_str("[contact]\nnormal_force_max_n = 1.0\n", "x").unwrap_err().to_string();
+        assert!(err.contains("normal_force_max_n"), "{err}");
+    }
+
+    #[test]
+    fn partial_files_keep_the_other_defaults() {
+        let s = WbcSettings::from_toml_str("[ee]\nkp_lin = 42.0\n[contact]\ncone = \"pyramid\"\n", "x").unwrap();
+        assert_eq!(s.ee.kp_lin, 42.0);
+        assert_eq!(s.ee.kd_lin, EeSettings::default().kd_lin);
+        assert_eq!(s.contact.cone, ConeKind::Pyramid);
+    }
+}
