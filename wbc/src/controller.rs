@@ -272,9 +272,9 @@ impl WbcController {
         let mut weights = [0.0; 8];
         let mut active = [true; 8];
         for kind in TaskKind::ALL {
-            let scale = kind.phase_scale(&refs);
+            let scale = kind.phase_scale(&refs, self.settings.hqp.activation_min);
             weights[kind as usize] = kind.weight(&self.settings) * scale;
-            active[kind as usize] = scale >= self.settings.hqp.activation_min;
+            active[kind as usize] = scale > 0.0;
         }
 
         // Solve.

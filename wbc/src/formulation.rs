@@ -7,8 +7,8 @@
 //! zero:    M_b vdot - J_cb' f = -h_b                      floating-base equations of motion (6)
 //!          J_ci vdot = -Jdot_ci v - k v_ci                rolling without slip, wheel i in contact (3)
 //!          f_i = 0                                        wheel i out of contact (same 3 rows)
-//!          A_t x = A_t x*                                 (HQP) tasks of the levels above
-//! nonneg:  -f_iz <= -f_min,  f_iz <= f_max                normal force bounds
+//! nonneg:  |A_t x - A_t x*| <= eps_k                      (HQP) tasks of the levels above
+//!          -f_iz <= -f_min,  f_iz <= f_max                normal force bounds
 //!          [pyramid rows |f_ix|, |f_iy| <= mu/sqrt2 f_iz]
 //!          +-(M_j vdot - J_cj' f) <= tau_max,j -+ h_j     torque limits of all actuators
 //!          +-qdd_j - w_j <= +-bound_j                     joint position/velocity limits (slack w)
@@ -35,7 +35,7 @@ pub struct PhysicsRows {
     pub eom: usize,
     /// First rolling row.
     pub rolling: usize,
-    /// First carried task row (HQP) and how many.
+    /// First carried task row (HQP, two rows per task row: a band) and how many task rows.
     pub carried: (usize, usize),
     /// First normal-force bound row.
     pub force_bounds: usize,
@@ -54,15 +54,15 @@ pub struct PhysicsRows {
 }
 
 impl PhysicsRows {
-    /// Rows for `layout` with `carried` extra equality rows.
+    /// Rows for `layout` with `carried` task rows of the levels above (each a two-sided band).
     pub fn new(layout: &Layout, robot: &Robot, cone: ConeKind, carried: usize) -> Self {
         let nc = layout.n_contacts();
         let nj = robot.model.joints().len();
         let eom = 0;
         let rolling = 6;
-        let carried_start = rolling + 3 * nc;
-        let zero = carried_start + carried;
-        let force_bounds = zero;
+        let zero = rolling + 3 * nc;
+        let carried_start = zero;
+        let force_bounds = carried_start + 2 * carried;
         let pyramid = force_bounds + 2 * nc;
         let torque = pyramid + if cone == ConeKind::Pyramid { 4 * nc } else { 0 };
         let joint_limits = torque + 2 * nj;
@@ -116,7 +116,8 @@ pub fn physics_pattern(
     for (k, cols) in carried_cols.iter().enumerate() {
         for (c, &on) in cols.iter().enumerate() {
             if on {
-                set(rows.carried.0 + k, c);
+                set(rows.carried.0 + 2 * k, c);
+                set(rows.carried.0 + 2 * k + 1, c);
             }
         }
     }
@@ -352,6 +353,7 @@ pub type LevelResult = Result<SolveReport, SolveFailure>;
 pub struct Wqp {
     layout: Layout,
     rows: PhysicsRows,
+    centre: DVector<f64>,
     /// The QP.
     pub qp: FixedQp,
 }
@@ -365,7 +367,7 @@ impl Wqp {
         let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &[]);
         let p_mask = objective_pattern(task_rows, &TaskKind::ALL, layout.n());
         let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
-        Self { layout, rows, qp }
+        Self { layout, rows, centre: DVector::zeros(layout.without_slacks().n()), qp }
     }
 
     /// The layout (with slacks).
@@ -389,8 +391,10 @@ impl Wqp {
             add_objective(task_rows, kind, weights[kind as usize], &mut qp.p, &mut qp.q);
         }
         let n_phys = self.layout.without_slacks().n();
+        regularization_centre(robot, tick, &self.layout, &mut self.centre);
         for i in 0..n_phys {
             qp.p[(i, i)] += 2.0 * s.solver.regularization;
+            qp.q[i] -= 2.0 * s.solver.regularization * self.centre[i];
         }
         for k in 0..self.layout.n_slack() {
             let c = self.layout.slack(k);
@@ -407,29 +411,29 @@ struct Level {
     tasks: Vec<TaskKind>,
     layout: Layout,
     rows: PhysicsRows,
-    /// Tasks of the levels above, carried as equalities (row ranges in `TaskRows`).
+    /// Tasks of the levels above, kept at their optimum (row ranges in `TaskRows`).
     carried: Vec<TaskKind>,
     qp: FixedQp,
 }
 
-/// Strict priorities as a sequence of QPs (the HoQp scheme of legged_control). Level 0 is the
-/// physics with the joint-limit slacks minimised; each level below minimises its own tasks
-/// while keeping every level above at its optimum and the limits at the slacks level 0 found.
+/// Strict priorities as a sequence of QPs (the HoQp scheme of legged_control). The first level
+/// holds the physics (equations of motion, rolling, cones, force and torque bounds, joint
+/// limits) and minimises its tasks together with the joint-limit slacks; each level below
+/// minimises its own tasks while keeping every level above at its optimum and the limits at
+/// the slacks the first level found.
 ///
-/// "Optimal in the null space of the levels above" is imposed as `A_t x = A_t x*` for every
-/// task row `t` above (with `x*` the optimum so far) rather than by substituting
-/// `x = x* + Z z` with a dense null-space basis `Z`: the two are the same set, and the
-/// equality form keeps the sparse pattern of the Jacobians. Rows that are linearly dependent
-/// on earlier ones (the stack over-determines `x` at the lowest levels) are dropped each tick
-/// by a rank-revealing Gram-Schmidt pass, so the zero cone stays full rank.
+/// "Optimal in the null space of the levels above" is imposed by keeping every task row `t`
+/// of the levels above at the optimum so far, `|A_t x - A_t x*| <= eps_k`, rather than by
+/// substituting `x = x* + Z z` with a dense null-space basis `Z`: the set is the same up to
+/// `eps_k`, and the row form keeps the sparse pattern of the Jacobians. The band is a pair of
+/// inequalities instead of an equality because the stack of rows over-determines `x` at the
+/// lowest levels and `x*` satisfies the rows above only to the solver's tolerance: pinned
+/// equalities then make an interior-point method report a feasible problem as infeasible
+/// (measured on the circle test), while a band of `eps_k` (relative 1e-4 per level, far below
+/// any physical effect: 1e-3 m/s^2 on an EE acceleration of 10 m/s^2) keeps a strict interior.
+/// The inequalities of the levels above widen by the same `eps_k`.
 pub struct Hqp {
     levels: Vec<Level>,
-    /// Level 0 (physics and slacks).
-    level0: FixedQp,
-    layout0: Layout,
-    rows0: PhysicsRows,
-    basis: DMatrix<f64>,
-    scratch: DVector<f64>,
     x_star: DVector<f64>,
     slack: Vec<f64>,
 }
@@ -439,38 +443,28 @@ impl Hqp {
     pub fn new(robot: &Robot, s: &WbcSettings, st: &Structure, task_rows: &TaskRows) -> Self {
         let nj = robot.model.joints().len();
         let nc = robot.ids.wheel.len();
-        let layout0 = Layout::new(robot.model.nv(), nc, nj);
-        let rows0 = PhysicsRows::new(&layout0, robot, s.contact.cone, 0);
-        let a0 = physics_pattern(robot, st, &layout0, &rows0, s.contact.cone, &[]);
-        let level0 = FixedQp::new(layout0.n(), rows0.counts, vec![false; layout0.n() * layout0.n()], a0, &s.solver);
-        let phys = layout0.without_slacks();
+        let with_slacks = Layout::new(robot.model.nv(), nc, nj);
+        let phys = with_slacks.without_slacks();
         let mut levels = Vec::new();
         let mut above: Vec<TaskKind> = Vec::new();
-        for names in &s.hqp.levels {
+        for (li, names) in s.hqp.levels.iter().enumerate() {
+            let layout = if li == 0 { with_slacks } else { phys };
             let tasks: Vec<TaskKind> = names.iter().filter_map(|n| TaskKind::from_name(n)).collect();
-            let carried_cols: Vec<Vec<bool>> =
-                above.iter().flat_map(|k| task_rows.range[*k as usize].clone().map(|r| task_rows.cols[r].clone())).collect();
-            let rows = PhysicsRows::new(&phys, robot, s.contact.cone, carried_cols.len());
-            let a_mask = physics_pattern(robot, st, &phys, &rows, s.contact.cone, &carried_cols);
-            let p_mask = objective_pattern(task_rows, &tasks, phys.n());
-            let qp = FixedQp::new(phys.n(), rows.counts, p_mask, a_mask, &s.solver);
-            levels.push(Level { tasks: tasks.clone(), layout: phys, rows, carried: above.clone(), qp });
+            let carried_cols: Vec<Vec<bool>> = above
+                .iter()
+                .flat_map(|k| task_rows.range[*k as usize].clone().map(|r| pad(&task_rows.cols[r], layout.n())))
+                .collect();
+            let rows = PhysicsRows::new(&layout, robot, s.contact.cone, carried_cols.len());
+            let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &carried_cols);
+            let p_mask = objective_pattern(task_rows, &tasks, layout.n());
+            let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
+            levels.push(Level { tasks: tasks.clone(), layout, rows, carried: above.clone(), qp });
             above.extend(tasks);
         }
-        let n = phys.n();
-        Self {
-            levels,
-            level0,
-            layout0,
-            rows0,
-            basis: DMatrix::zeros(n, n),
-            scratch: DVector::zeros(n),
-            x_star: DVector::zeros(n),
-            slack: vec![0.0; nj],
-        }
+        Self { levels, x_star: DVector::zeros(phys.n()), slack: vec![0.0; nj] }
     }
 
-    /// Number of levels below the physics.
+    /// Number of levels.
     pub fn n_levels(&self) -> usize {
         self.levels.len()
     }
@@ -480,14 +474,14 @@ impl Hqp {
         &self.x_star
     }
 
-    /// Joint-limit slacks found at level 0.
+    /// Joint-limit slacks found at the first level.
     pub fn slacks(&self) -> &[f64] {
         &self.slack
     }
 
     /// Solves every level; `active[k]` says whether task `k` takes part this tick (phase).
-    /// Calls `report(level, result)` for each level (0 = physics) and stops at the first
-    /// failure.
+    /// Calls `report(level, result)` for each level and stops at the first failure.
+    #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
         robot: &Robot,
@@ -498,79 +492,92 @@ impl Hqp {
         active: &[bool; 8],
         mut report: impl FnMut(usize, &LevelResult),
     ) -> Result<(), SolveFailure> {
-        // Level 0: physics, minimum slacks.
-        {
-            let qp = &mut self.level0;
-            qp.p.fill(0.0);
-            qp.q.fill(0.0);
-            for i in 0..self.layout0.without_slacks().n() {
-                qp.p[(i, i)] = 2.0 * s.solver.regularization;
-            }
-            for k in 0..self.layout0.n_slack() {
-                let c = self.layout0.slack(k);
-                qp.p[(c, c)] = 2.0;
-            }
-            qp.a.fill(0.0);
-            fill_physics(robot, s, tick, &self.layout0, &self.rows0, None, &mut qp.a, &mut qp.b);
-            let r = qp.solve();
-            report(0, &r);
-            let rep = r?;
-            if !status_usable(rep.status, s) {
-                return Ok(());
-            }
-            let sol = qp.solution();
-            let n = self.layout0.without_slacks().n();
-            self.x_star.as_mut_slice().copy_from_slice(&sol[..n]);
-            for k in 0..self.slack.len() {
-                // A hair of margin so that the levels below stay strictly feasible.
-                self.slack[k] = sol[self.layout0.slack(k)].max(0.0) + 1e-9;
-            }
-        }
         for (li, level) in self.levels.iter_mut().enumerate() {
             let qp = &mut level.qp;
+            let n_phys = level.layout.without_slacks().n();
             qp.p.fill(0.0);
             qp.q.fill(0.0);
             for &kind in &level.tasks {
                 let w = if active[kind as usize] { weights[kind as usize] } else { 0.0 };
                 add_objective(task_rows, kind, w, &mut qp.p, &mut qp.q);
             }
-            // Regularise around the optimum so far: the level's freedom is spent on its tasks.
-            for i in 0..level.layout.n() {
+            // Scale the level's objective to unit size by its tasks (the optimum does not
+            // change; weights of 1e-3 next to constraint entries of 50 would leave the
+            // interior-point method an almost flat objective), then regularise around the
+            // optimum so far (the first level: around zero acceleration and an even share of
+            // the weight on the wheels in contact).
+            let size = (0..n_phys).map(|i| qp.p[(i, i)]).fold(0.0, f64::max);
+            if size > 0.0 {
+                qp.p.scale_mut(1.0 / size);
+                qp.q.scale_mut(1.0 / size);
+            }
+            if li == 0 {
+                regularization_centre(robot, tick, &level.layout, &mut self.x_star);
+            }
+            // The first level also minimises the joint-limit slacks (HoQp: a level minimises
+            // its tasks and the slacks of its inequalities together; the physics and the
+            // limits are the inequalities of the first level), relative to its task scale.
+            let task_scale = if size > 0.0 { 1.0 / size } else { 1.0 };
+            for k in 0..level.layout.n_slack() {
+                let c = level.layout.slack(k);
+                qp.p[(c, c)] += 2.0 * s.limits.slack_weight * task_scale;
+            }
+            for i in 0..n_phys {
                 qp.p[(i, i)] += 2.0 * s.solver.regularization;
                 qp.q[i] -= 2.0 * s.solver.regularization * self.x_star[i];
             }
             qp.a.fill(0.0);
-            fill_physics(robot, s, tick, &level.layout, &level.rows, Some(&self.slack), &mut qp.a, &mut qp.b);
-            // Carried rows, with the dependent ones dropped. The basis starts from the hard
-            // equality rows (equations of motion and rolling).
-            let n = level.layout.n();
-            let mut rank = 0;
-            for r in 0..level.rows.carried.0 {
-                rank = orthonormalize_into(&mut self.basis, rank, &mut self.scratch, |c| qp.a[(r, c)], n);
+            if li == 0 {
+                fill_physics(robot, s, tick, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
+                let r = qp.solve();
+                report(0, &r);
+                let rep = r?;
+                if !status_usable(rep.status, s) {
+                    return Ok(());
+                }
+                let sol = qp.solution();
+                self.x_star.as_mut_slice().copy_from_slice(&sol[..n_phys]);
+                for k in 0..self.slack.len() {
+                    self.slack[k] = sol[level.layout.slack(k)].max(0.0);
+                }
+                continue;
             }
+            fill_physics(robot, s, tick, &level.layout, &level.rows, Some(&self.slack), &mut qp.a, &mut qp.b);
+            // The inequalities widen by one step per level, so that the optimum above, which
+            // may sit on the boundary of its own widened set, is strictly inside this one.
+            // (For a second-order cone only its first row, the bound `t`, widens.)
+            let margin = CARRY_MARGIN * li as f64;
+            let counts = level.rows.counts;
+            for row in counts.zero..counts.zero + counts.nonneg {
+                qp.b[row] += margin * (1.0 + qp.b[row].abs());
+            }
+            for k in 0..counts.soc3 {
+                let row = counts.zero + counts.nonneg + 3 * k;
+                qp.b[row] += margin * (1.0 + qp.b[row].abs());
+            }
+            // Carried rows: the band around the optimum so far (an inactive task gives 0 <= eps).
+            let n = level.layout.n();
             let mut row = level.rows.carried.0;
             for &kind in &level.carried {
+                let on = active[kind as usize];
                 for tr in task_rows.range[kind as usize].clone() {
-                    let on = active[kind as usize];
-                    let new_rank =
-                        if on { orthonormalize_into(&mut self.basis, rank, &mut self.scratch, |c| task_rows.a[(tr, c)], n) } else { rank };
-                    if new_rank > rank {
-                        let mut target = 0.0;
+                    let mut target = 0.0;
+                    if on {
                         for c in 0..n {
                             let v = task_rows.a[(tr, c)];
                             qp.a[(row, c)] = v;
+                            qp.a[(row + 1, c)] = -v;
                             target += v * self.x_star[c];
                         }
-                        qp.b[row] = target;
-                    } else {
-                        qp.b[row] = 0.0;
                     }
-                    rank = new_rank;
-                    row += 1;
+                    let eps = margin * (1.0 + target.abs());
+                    qp.b[row] = target + eps;
+                    qp.b[row + 1] = -target + eps;
+                    row += 2;
                 }
             }
             let r = qp.solve();
-            report(li + 1, &r);
+            report(li, &r);
             let rep = r?;
             if !status_usable(rep.status, s) {
                 return Ok(());
@@ -581,43 +588,34 @@ impl Hqp {
     }
 }
 
+/// The centre of the Tikhonov term: zero accelerations and an even share of the robot's weight
+/// on the wheels in contact (physical layout, into `x`).
+pub fn regularization_centre(robot: &Robot, tick: &TickData, layout: &Layout, x: &mut DVector<f64>) {
+    x.fill(0.0);
+    let active = tick.contacts.iter().filter(|c| c.active).count();
+    if active == 0 {
+        return;
+    }
+    let share = robot.model.total_mass() * robot.model.gravity.norm() / active as f64;
+    for (i, c) in tick.contacts.iter().enumerate() {
+        if c.active {
+            x[layout.force(i).start + 2] = share;
+        }
+    }
+}
+
+/// A column mask widened with `false` to `n` columns.
+fn pad(cols: &[bool], n: usize) -> Vec<bool> {
+    let mut out = cols.to_vec();
+    out.resize(n, false);
+    out
+}
+
+/// Relative widening of the inequalities below the first level (see [`Hqp::solve`]).
+const CARRY_MARGIN: f64 = 1e-4;
+
 /// Whether a Clarabel status gives torques we may use.
 pub fn status_usable(status: clarabel::solver::SolverStatus, s: &WbcSettings) -> bool {
     use clarabel::solver::SolverStatus as S;
     matches!(status, S::Solved) || (s.solver.accept_almost_solved && matches!(status, S::AlmostSolved))
-}
-
-/// Modified Gram-Schmidt step: orthogonalises the row given by `row(c)` against the first
-/// `rank` rows of `basis`; if what is left is not negligible (relative 1e-9), appends it
-/// normalised. Returns the new rank.
-fn orthonormalize_into(basis: &mut DMatrix<f64>, rank: usize, v: &mut DVector<f64>, row: impl Fn(usize) -> f64, n: usize) -> usize {
-    if rank >= basis.nrows() {
-        return rank;
-    }
-    let mut norm0 = 0.0;
-    for c in 0..n {
-        v[c] = row(c);
-        norm0 += v[c] * v[c];
-    }
-    let norm0 = norm0.sqrt();
-    if norm0 == 0.0 {
-        return rank;
-    }
-    for k in 0..rank {
-        let mut d = 0.0;
-        for c in 0..n {
-            d += basis[(k, c)] * v[c];
-        }
-        for c in 0..n {
-            v[c] -= d * basis[(k, c)];
-        }
-    }
-    let norm = v.norm();
-    if norm <= 1e-9 * norm0 {
-        return rank;
-    }
-    for c in 0..n {
-        basis[(rank, c)] = v[c] / norm;
-    }
-    rank + 1
 }

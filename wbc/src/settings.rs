@@ -21,7 +21,8 @@ pub struct WbcSettings {
     pub arm_stow: JointTaskSettings,
     /// Nominal wheel placement task (wheel centres at their stand positions in the base frame).
     pub wheel_placement: WheelPlacementSettings,
-    /// Posture regularisation of all non-wheel joints toward the stand pose.
+    /// Posture regularisation of all non-wheel joints toward the stand pose (weak: in the
+    /// manipulation phase the arm is far from it by design).
     pub posture: JointTaskSettings,
     /// Wheel contacts: rolling constraint, friction cones, force bounds, force regularisation.
     pub contact: ContactSettings,
@@ -47,7 +48,7 @@ impl Default for WbcSettings {
             drive: DriveSettings::default(),
             arm_stow: JointTaskSettings { kp: 100.0, kd: 20.0, weight: 10.0 },
             wheel_placement: WheelPlacementSettings::default(),
-            posture: JointTaskSettings { kp: 50.0, kd: 14.0, weight: 0.1 },
+            posture: JointTaskSettings { kp: 50.0, kd: 14.0, weight: 0.01 },
             contact: ContactSettings::default(),
             torque: TorqueSettings::default(),
             limits: LimitSettings::default(),
@@ -319,9 +320,10 @@ pub struct HqpSettings {
     /// Default: `[["trunk_posture"], ["ee_pose"], ["drive", "arm_stow", "wheel_placement"],
     /// ["posture", "contact_force", "torque"]]`.
     pub levels: Vec<Vec<String>>,
-    /// A phase-scaled task (`ee_pose` by `1 - D`, `arm_stow` by `D`) whose scale is below this
-    /// is left out of its level (default 0.05): strict priority ignores weights, so a task
-    /// only joins the hierarchy when its phase gives it a say.
+    /// Phase offset `a` of the phase-scaled tasks (`ee_pose` by `1 - D`, `arm_stow` by `D`,
+    /// each ramped as `(x - a) / (1 - a)` and floored at 0), in both controllers (default
+    /// 0.05). In the hierarchy a task whose scale is 0 is left out of its level: strict
+    /// priority ignores weights, so a task only joins when its phase gives it a say.
     pub activation_min: f64,
 }
 
@@ -346,7 +348,10 @@ impl Default for HqpSettings {
 pub struct SolverSettings {
     /// Iteration limit per QP (default 50).
     pub max_iter: u32,
-    /// Wall-time limit per QP, s (default 0.004): bounds the tick.
+    /// Wall-time limit per QP, s (default 0.02, one 50 Hz period; set it to the control period
+    /// on the robot). A solve that hits it is a failure and gives the fallback, so results
+    /// then depend on the machine's speed: comparisons and tests raise it and rely on
+    /// `max_iter`, which bounds the time as well.
     pub time_limit_s: f64,
     /// Absolute and relative duality-gap and feasibility tolerance (default 1e-8).
     pub tolerance: f64,
@@ -364,7 +369,7 @@ impl Default for SolverSettings {
     fn default() -> Self {
         Self {
             max_iter: 50,
-            time_limit_s: 0.004,
+            time_limit_s: 0.02,
             tolerance: 1e-8,
             accept_almost_solved: true,
             rebuild_each_tick: false,

@@ -83,11 +83,16 @@ impl TaskKind {
         }
     }
 
-    /// The phase scale: `1 - D` for the EE task, `D` for the arm stow, 1 otherwise.
-    pub fn phase_scale(self, r: &References) -> f64 {
+    /// The phase scale in [0, 1]: for the EE task `(1 - D - a) / (1 - a)` and for the arm stow
+    /// `(D - a) / (1 - a)`, floored at 0, with `a = hqp.activation_min`; 1 for the others. The
+    /// offset makes a task's weight reach exactly zero while its phase is still small: the
+    /// stow task's error is large in the manipulation phase (the arm is out), and even the
+    /// seed's D(0) = 0.007 times that error would pull the EE off its target.
+    pub fn phase_scale(self, r: &References, activation_min: f64) -> f64 {
+        let ramp = |x: f64| ((x - activation_min) / (1.0 - activation_min)).max(0.0);
         match self {
-            TaskKind::EePose => 1.0 - r.phase_d,
-            TaskKind::ArmStow => r.phase_d,
+            TaskKind::EePose => ramp(1.0 - r.phase_d),
+            TaskKind::ArmStow => ramp(r.phase_d),
             _ => 1.0,
         }
     }

@@ -1,0 +1,234 @@
+//! The whole-body QP controllers in closed loop with the shared simulator: the claims of the
+//! wbc issue, for both the weighted and the hierarchical controller.
+
+use nalgebra::{Matrix3, Vector3};
+use wqm_models::{spatial::log3, Controller, EeCommand, Measurement, Robot, SE3};
+use wqm_sim::{Push, Sim, SimSettings, Terrain};
+use wqm_wbc::{Mode, WbcController, WbcSettings};
+
+/// What a closed-loop run saw.
+#[derive(Debug, Default)]
+struct Run {
+    fallbacks: usize,
+    first_fallback: Option<String>,
+    failed: Option<String>,
+    worst_torque_ratio: f64,
+    /// (t, position error, rotation error) per tick.
+    errors: Vec<(f64, f64, f64)>,
+    final_base: Vector3<f64>,
+    start_base: Vector3<f64>,
+    /// Solver iterations and solve time per tick.
+    solves: Vec<(u32, f64)>,
+}
+
+fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option<Push>) -> Run {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    let q0 = robot.pose_q("stand").unwrap();
+    sim.set_state(&q0, &nalgebra::DVector::zeros(robot.model.nv())).unwrap();
+    if let Some(p) = push {
+        sim.add_push(p);
+    }
+    let mut ctrl = WbcController::new(&robot, mode, settings()).unwrap();
+    let (mut q, mut v) = sim.state();
+    let mut tau = vec![0.0; robot.model.joints().len()];
+    let mut out = Run { start_base: Vector3::new(q[0], q[1], q[2]), ..Run::default() };
+    {
+        let (contact, _) = sim.wheel_contacts();
+        ctrl.reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact });
+    }
+    let steps = (seconds / sim.settings().dt_s).round() as usize;
+    for _ in 0..steps {
+        sim.state_into(&mut q, &mut v);
+        let (contact, _) = sim.wheel_contacts();
+        let t = sim.time_s();
+        let command = target(t);
+        let m = Measurement { t_s: t, q: &q, v: &v, wheel_contact: &contact };
+        if let wqm_models::ControlStatus::Fallback(why) = ctrl.control(&m, &command, &mut tau) {
+            out.fallbacks += 1;
+            out.first_fallback.get_or_insert(format!("t = {t:.3}: {why}"));
+        }
+        out.solves.push((ctrl.status().iterations, ctrl.status().solve_time_s));
+        for (x, j) in tau.iter().zip(robot.model.joints()) {
+            assert!(x.is_finite());
+            out.worst_torque_ratio = out.worst_torque_ratio.max(x.abs() / j.limits.effort);
+        }
+        sim.step(&tau).unwrap();
+        let r = sim.readout();
+        let e_p = (command.world_from_target.translation - r.world_from_ee.translation).norm();
+        let e_r = log3(&(command.world_from_target.rotation * r.world_from_ee.rotation.transpose())).norm();
+        out.errors.push((r.t_s, e_p, e_r));
+        if let Some(f) = r.failure {
+            out.failed = Some(format!("t = {:.3}: {f:?}", r.t_s));
+            break;
+        }
+    }
+    let mut it: Vec<u32> = out.solves.iter().map(|s| s.0).collect();
+    it.sort();
+    let mut st: Vec<f64> = out.solves.iter().map(|s| s.1).collect();
+    st.sort_by(f64::total_cmp);
+    if !it.is_empty() {
+        eprintln!(
+            "{mode:?}: iterations median {} max {}, solve time median {:.0} us max {:.0} us, fallbacks {}",
+            it[it.len() / 2],
+            it[it.len() - 1],
+            st[st.len() / 2] * 1e6,
+            st[st.len() - 1] * 1e6,
+            out.fallbacks
+        );
+    }
+    let (q, _) = sim.state();
+    out.final_base = Vector3::new(q[0], q[1], q[2]);
+    out
+}
+
+/// Default settings without the solver's wall-time limit, so that the outcome of a test never
+/// depends on how loaded the machine is (the iteration limit still bounds every solve).
+fn settings() -> WbcSettings {
+    let mut s = WbcSettings::default();
+    s.solver.time_limit_s = 1.0;
+    s
+}
+
+/// The EE pose the simulator starts from (the stand pose).
+fn start_ee() -> SE3 {
+    let robot = Robot::wqm().unwrap();
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    sim.set_state(&robot.pose_q("stand").unwrap(), &nalgebra::DVector::zeros(robot.model.nv())).unwrap();
+    sim.readout().world_from_ee
+}
+
+/// The seed's SE(3) distance `a1 d_theta + a2 d_p` with a1 = 1, a2 = 2.
+fn se3_distance(a: &SE3, b: &SE3) -> f64 {
+    log3(&(a.rotation * b.rotation.transpose())).norm() + 2.0 * (a.translation - b.translation).norm()
+}
+
+fn command_with_schedule(start: SE3, target: SE3, speed: f64) -> impl Fn(f64) -> EeCommand {
+    let eps_0 = se3_distance(&start, &target);
+    move |t| EeCommand { world_from_target: target, eps_ref: (eps_0 - speed * t).max(0.0) }
+}
+
+fn mean_errors(r: &Run, from_s: f64) -> (f64, f64) {
+    let tail: Vec<_> = r.errors.iter().filter(|e| e.0 >= from_s).collect();
+    let n = tail.len().max(1) as f64;
+    (tail.iter().map(|e| e.1).sum::<f64>() / n, tail.iter().map(|e| e.2).sum::<f64>() / n)
+}
+
+fn check_clean(mode: Mode, r: &Run) {
+    assert!(r.failed.is_none(), "{mode:?}: {:?}", r.failed);
+    assert_eq!(r.fallbacks, 0, "{mode:?}: {:?}", r.first_fallback);
+    assert!(r.worst_torque_ratio <= 1.0 + 1e-12);
+}
+
+fn stand_still(mode: Mode) {
+    let ee = start_ee();
+    let r = run(mode, 10.0, |_| EeCommand { world_from_target: ee, eps_ref: 0.0 }, None);
+    check_clean(mode, &r);
+    let drift = (r.final_base - r.start_base).norm();
+    let (_, e_p, e_r) = *r.errors.last().unwrap();
+    eprintln!("{mode:?} stand: drift {drift:.4} m ({:?}), EE error {e_p:.4} m {e_r:.4} rad", r.final_base - r.start_base);
+    assert!(drift < 0.02, "{mode:?}: base drifted {drift} m");
+    assert!(e_p < 0.01 && e_r < 0.02, "{mode:?}: EE error {e_p} m {e_r} rad");
+}
+
+fn reach_and_hold(mode: Mode) {
+    let start = start_ee();
+    let rot = wqm_models::spatial::exp3(&Vector3::new(0.2, -0.25, 0.3));
+    let target = SE3::new(rot * start.rotation, start.translation + Vector3::new(0.12, 0.15, -0.1));
+    let r = run(mode, 6.0, command_with_schedule(start, target, 0.5), None);
+    check_clean(mode, &r);
+    let (e_p, e_r) = mean_errors(&r, 4.0);
+    eprintln!("{mode:?} reach: hold error over the last 2 s {e_p:.4} m {e_r:.4} rad");
+    assert!(e_p < 0.01 && e_r < 0.02, "{mode:?}: hold error {e_p} m {e_r} rad");
+}
+
+fn follow_circle(mode: Mode) {
+    let start = start_ee();
+    let centre = start.translation + Vector3::new(0.05, 0.0, 0.0);
+    let radius = 0.15;
+    let omega = 2.0 * std::f64::consts::PI * 0.2;
+    let rot = start.rotation;
+    let circle = move |t: f64| EeCommand {
+        world_from_target: SE3::new(rot, centre + radius * Vector3::new(0.0, (omega * t).cos(), (omega * t).sin())),
+        eps_ref: 0.0,
+    };
+    let r = run(mode, 8.0, circle, None);
+    eprintln!("{mode:?} circle: first fallback {:?}", r.first_fallback);
+    check_clean(mode, &r);
+    // One full period after 3 s of settling onto the circle.
+    let worst = r.errors.iter().filter(|e| e.0 >= 3.0).map(|e| e.1).fold(0.0, f64::max);
+    let (mean, _) = mean_errors(&r, 3.0);
+    eprintln!("{mode:?} circle: position error over one period max {worst:.4} m mean {mean:.4} m");
+    assert!(worst < 0.02, "{mode:?}: circle error {worst} m");
+}
+
+fn reach_behind(mode: Mode) {
+    let start = start_ee();
+    let target = SE3::new(start.rotation, start.translation + Vector3::new(-3.0, 0.0, 0.0));
+    let r = run(mode, 20.0, command_with_schedule(start, target, 0.5), None);
+    check_clean(mode, &r);
+    let (e_p, e_r) = mean_errors(&r, 19.0);
+    eprintln!("{mode:?} behind: base moved {:?}, final error {e_p:.4} m {e_r:.4} rad", r.final_base - r.start_base);
+    assert!(e_p < 0.02 && e_r < 0.05, "{mode:?}: error {e_p} m {e_r} rad at the end");
+}
+
+fn survive_push(mode: Mode) {
+    let ee = start_ee();
+    let push = Push { start_s: 1.0, duration_s: 0.2, force_n: [0.0, 50.0, 0.0], torque_nm: [0.0; 3] };
+    let r = run(mode, 4.0, |_| EeCommand { world_from_target: ee, eps_ref: 0.0 }, Some(push));
+    check_clean(mode, &r);
+    let worst = r.errors.iter().map(|e| e.1).fold(0.0, f64::max);
+    let (_, e_p, _) = *r.errors.last().unwrap();
+    eprintln!("{mode:?} push: largest EE deviation {worst:.4} m, after 2.8 s {e_p:.4} m");
+    assert!(e_p < 0.02, "{mode:?}: EE did not recover: {e_p} m");
+}
+
+#[test]
+fn wqp_stands_still_for_ten_seconds() {
+    stand_still(Mode::Weighted);
+}
+
+#[test]
+fn hqp_stands_still_for_ten_seconds() {
+    stand_still(Mode::Hierarchical);
+}
+
+#[test]
+fn wqp_reaches_and_holds_a_6d_target() {
+    reach_and_hold(Mode::Weighted);
+}
+
+#[test]
+fn hqp_reaches_and_holds_a_6d_target() {
+    reach_and_hold(Mode::Hierarchical);
+}
+
+#[test]
+fn wqp_follows_a_spatial_circle() {
+    follow_circle(Mode::Weighted);
+}
+
+#[test]
+fn hqp_follows_a_spatial_circle() {
+    follow_circle(Mode::Hierarchical);
+}
+
+#[test]
+fn wqp_reaches_a_target_three_metres_behind() {
+    reach_behind(Mode::Weighted);
+}
+
+#[test]
+fn hqp_reaches_a_target_three_metres_behind() {
+    reach_behind(Mode::Hierarchical);
+}
+
+#[test]
+fn wqp_survives_a_50_n_push() {
+    survive_push(Mode::Weighted);
+}
+
+#[test]
+fn hqp_survives_a_50_n_push() {
+    survive_push(Mode::Hierarchical);
+}
