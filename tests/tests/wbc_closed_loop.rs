@@ -46,6 +46,17 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
         let m = Measurement { t_s: t, q: &q, v: &v, wheel_contact: &contact };
         if let wqm_models::ControlStatus::Fallback(why) = ctrl.control(&m, &command, &mut tau) {
             out.fallbacks += 1;
+            if out.first_fallback.is_none() {
+                let td = ctrl.tick_data();
+                let slip: Vec<String> = td.contacts.iter().map(|c| format!("{}:{:.3?}", c.active, c.velocity.as_slice())).collect();
+                let mut vr: f64 = 0.0;
+                let mut worst = String::new();
+                for j in robot.model.joints() {
+                    let r = v[j.idx_v].abs() / j.limits.velocity;
+                    if r > vr { vr = r; worst = j.name.clone(); }
+                }
+                eprintln!("fallback at {t:.3}: {why}; contacts {slip:?}; worst velocity ratio {vr:.2} at {worst}");
+            }
             out.first_fallback.get_or_insert(format!("t = {t:.3}: {why}"));
         }
         out.solves.push((ctrl.status().iterations, ctrl.status().solve_time_s));
@@ -144,12 +155,15 @@ fn reach_and_hold(mode: Mode) {
 
 fn follow_circle(mode: Mode) {
     let start = start_ee();
-    let centre = start.translation + Vector3::new(0.05, 0.0, 0.0);
+    // A horizontal circle at the EE's height, centred a little toward the trunk so that the
+    // whole circle lies inside the arm's joint limits from the stand pose (a vertical circle
+    // forward of the EE takes arm_j3 to its limit at the top and arm_j5 near its own).
+    let centre = start.translation + Vector3::new(-0.1, 0.0, 0.0);
     let radius = 0.15;
     let omega = 2.0 * std::f64::consts::PI * 0.2;
     let rot = start.rotation;
     let circle = move |t: f64| EeCommand {
-        world_from_target: SE3::new(rot, centre + radius * Vector3::new(0.0, (omega * t).cos(), (omega * t).sin())),
+        world_from_target: SE3::new(rot, centre + radius * Vector3::new((omega * t).cos(), (omega * t).sin(), 0.0)),
         eps_ref: 0.0,
     };
     let r = run(mode, 8.0, circle, None);

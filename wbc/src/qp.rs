@@ -121,7 +121,6 @@ impl FixedQp {
         }
         let (p_csc, p_entries) = csc_from_mask(n, n, &p_mask, true);
         let (a_csc, a_entries) = csc_from_mask(m, n, &a_mask, false);
-        if std::env::var("WQM_NNZ").is_ok() { eprintln!("qp n {n} m {m} nnz P {} A {}", p_entries.len(), a_entries.len()); }
         let mut cones = Vec::new();
         if rows.zero > 0 {
             cones.push(SupportedConeT::ZeroConeT(rows.zero));
@@ -141,10 +140,6 @@ impl FixedQp {
             tol_gap_abs: s.tolerance,
             tol_gap_rel: s.tolerance,
             tol_feas: s.tolerance,
-            equilibrate_enable: std::env::var("WQM_NOEQ").is_err(),
-            tol_infeas_abs: std::env::var("WQM_INF").ok().and_then(|x| x.parse().ok()).unwrap_or(1e-8),
-            tol_infeas_rel: std::env::var("WQM_INF").ok().and_then(|x| x.parse().ok()).unwrap_or(1e-8),
-            iterative_refinement_max_iter: std::env::var("WQM_IR").ok().and_then(|x| x.parse().ok()).unwrap_or(10),
             ..DefaultSettings::default()
         };
         Self {
@@ -162,7 +157,7 @@ impl FixedQp {
             a_csc,
             cones,
             settings,
-            rebuild: s.rebuild_each_tick || std::env::var("WQM_REBUILD").is_ok(),
+            rebuild: s.rebuild_each_tick,
             solver: None,
             solution: vec![0.0; n],
         }

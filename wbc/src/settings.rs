@@ -315,10 +315,14 @@ pub const TASK_NAMES: [&str; 8] =
 #[serde(default, deny_unknown_fields)]
 pub struct HqpSettings {
     /// Task names per level, highest priority first; within a level tasks are weighted by their
-    /// weights. Level 0, above all of these, is always the physics: equations of motion,
-    /// rolling, friction cones, force and torque bounds, and the joint-limit slacks.
-    /// Default: `[["trunk_posture"], ["ee_pose"], ["drive", "arm_stow", "wheel_placement"],
-    /// ["posture", "contact_force", "torque"]]`.
+    /// weights. The physics (equations of motion, rolling, friction cones, force and torque
+    /// bounds, joint limits) binds every level; the first level also minimises the joint-limit
+    /// slacks, which the levels below keep.
+    /// Default: `[["trunk_posture"], ["ee_pose", "drive", "wheel_placement"], ["arm_stow"],
+    /// ["posture", "contact_force", "torque"]]`: balance first; then the EE with the trunk and
+    /// wheels weighted beside it (with the EE strictly above them the base is free to chase
+    /// the EE whenever the arm meets a joint limit, measured as a 0.3 m sway on the circle);
+    /// then the stow posture; then regularisation.
     pub levels: Vec<Vec<String>>,
     /// Phase offset `a` of the phase-scaled tasks (`ee_pose` by `1 - D`, `arm_stow` by `D`,
     /// each ramped as `(x - a) / (1 - a)` and floored at 0), in both controllers (default
@@ -333,8 +337,8 @@ impl Default for HqpSettings {
         Self {
             levels: vec![
                 level(&["trunk_posture"]),
-                level(&["ee_pose"]),
-                level(&["drive", "arm_stow", "wheel_placement"]),
+                level(&["ee_pose", "drive", "wheel_placement"]),
+                level(&["arm_stow"]),
                 level(&["posture", "contact_force", "torque"]),
             ],
             activation_min: 0.05,
