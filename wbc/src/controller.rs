@@ -222,8 +222,8 @@ impl WbcController {
     }
 
     fn references(&mut self, t_s: f64, command: &EeCommand) -> References {
-        let active: Vec<f64> = self.tick.contacts.iter().filter(|c| c.active).map(|c| c.point.z).collect();
-        let ground = if active.is_empty() { None } else { Some(active.iter().sum::<f64>() / active.len() as f64) };
+        let (sum, count) = self.tick.contacts.iter().filter(|c| c.active).fold((0.0, 0usize), |(s, n), c| (s + c.point.z, n + 1));
+        let ground = if count == 0 { None } else { Some(sum / count as f64) };
         self.planner.update(t_s, &self.tick.base.world_from_frame, command, ground)
     }
 

@@ -1,0 +1,325 @@
+//! Claims about one tick of the whole-body QPs, checked against references we did not write:
+//! finite differences for every task and contact Jacobian, inverse dynamics (RNEA) for the
+//! equations of motion, and the constraint sets themselves.
+
+use nalgebra::{DVector, Vector3};
+use wqm_models::{
+    forward_kinematics, integrate, rnea, spatial::log3, update_frame_placements, ControlStatus, Controller, Data, EeCommand,
+    Measurement, Robot, SE3,
+};
+use wqm_wbc::kinematics::TickData;
+use wqm_wbc::{Mode, SolverOutcome, TaskKind, WbcController, WbcSettings};
+
+/// A standing configuration with some joint motion and a deterministic pseudo-random velocity.
+fn state(robot: &Robot) -> (DVector<f64>, DVector<f64>) {
+    let mut q = robot.pose_q("stand").unwrap();
+    let nv = robot.model.nv();
+    let mut v = DVector::zeros(nv);
+    let mut x = 0.37_f64;
+    for k in 0..nv {
+        x = (x * 3.9 + 0.11).fract();
+        v[k] = 0.4 * (x - 0.5);
+    }
+    // Tilt a leg and bend the arm a little so that no Jacobian is trivially aligned.
+    q[robot.model.joint("LF_HAA").unwrap().idx_q] = 0.1;
+    q[robot.model.joint("arm_j1").unwrap().idx_q] = 0.3;
+    q[robot.model.joint("arm_j4").unwrap().idx_q] = -0.4;
+    (q, v)
+}
+
+fn placements(robot: &Robot, q: &DVector<f64>) -> Data {
+    let mut data = Data::new(&robot.model);
+    forward_kinematics(&robot.model, &mut data, q).unwrap();
+    update_frame_placements(&robot.model, &mut data);
+    data
+}
+
+/// Twist (world-aligned) between placements h apart: (dp / h, log3(R1 R0') / h).
+fn fd_twist(a: &SE3, b: &SE3, h: f64) -> (Vector3<f64>, Vector3<f64>) {
+    ((b.translation - a.translation) / h, log3(&(b.rotation * a.rotation.transpose())) / h)
+}
+
+#[test]
+fn ee_base_and_wheel_centre_jacobians_match_finite_differences() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut tick = TickData::new(&robot).unwrap();
+    tick.update(&robot, &q, &v, &[true; 4]).unwrap();
+    let h = 1e-6;
+    let mut q1 = q.clone();
+    integrate(&robot.model, &q, &v, h, &mut q1).unwrap();
+    let d0 = placements(&robot, &q);
+    let d1 = placements(&robot, &q1);
+    let frames: Vec<&wqm_wbc::kinematics::FrameKin> =
+        [&tick.ee, &tick.base].into_iter().chain(tick.wheel_centers.iter()).collect();
+    for fk in frames {
+        let jv = &fk.jacobian * &v;
+        let (lin, ang) = fd_twist(&d0.o_m_f[fk.frame], &d1.o_m_f[fk.frame], h);
+        assert!((jv.fixed_rows::<3>(0) - lin).norm() < 1e-5, "frame {}: {jv} vs {lin}", fk.frame);
+        assert!((jv.fixed_rows::<3>(3) - ang).norm() < 1e-5, "frame {}", fk.frame);
+        // The twist the tasks damp is J v.
+        assert!((fk.twist - jv).norm() < 1e-12);
+    }
+}
+
+#[test]
+fn the_rolling_contact_jacobian_is_the_velocity_of_the_rim_point_under_the_axle() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut tick = TickData::new(&robot).unwrap();
+    tick.update(&robot, &q, &v, &[true; 4]).unwrap();
+    let h = 1e-6;
+    let mut q1 = q.clone();
+    integrate(&robot.model, &q, &v, h, &mut q1).unwrap();
+    let d0 = placements(&robot, &q);
+    let d1 = placements(&robot, &q1);
+    for (i, c) in tick.contacts.iter().enumerate() {
+        // The material point of the wheel at the contact, followed for h.
+        let wheel0 = d0.o_m_f[c.wheel.frame];
+        let local = wheel0.inverse().act_point(&c.point);
+        let moved = d1.o_m_f[c.wheel.frame].act_point(&local);
+        let fd = (moved - c.point) / h;
+        let jv = &c.jacobian * &v;
+        assert!((jv - fd).norm() < 1e-5, "{jv} vs {fd}");
+        assert!((c.velocity - jv).norm() < 1e-12);
+        // The contact point lies one wheel radius from the axle, in the wheel plane.
+        let centre = wheel0.translation;
+        assert!(((c.point - centre).norm() - robot.spec.wheel_radius_m).abs() < 1e-12);
+        let axis = wheel0.rotation * robot.model.joints()[robot.ids.wheel[i]].axis;
+        assert!((c.point - centre).dot(&axis).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn the_wheel_spin_column_carries_the_longitudinal_motion() {
+    // Spinning a wheel alone moves its rim point under the axle along the ground, not up.
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = DVector::zeros(robot.model.nv());
+    let mut tick = TickData::new(&robot).unwrap();
+    tick.update(&robot, &q, &v, &[true; 4]).unwrap();
+    for (i, c) in tick.contacts.iter().enumerate() {
+        let col = robot.model.joints()[robot.ids.wheel[i]].idx_v;
+        let spin = c.jacobian.column(col);
+        assert!((spin.norm() - robot.spec.wheel_radius_m).abs() < 1e-12);
+        assert!(spin.z.abs() < 1e-12 && spin.y.abs() < 1e-9, "{spin}");
+    }
+}
+
+fn solved_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let target = SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, -0.03, 0.04));
+    let mut tau = vec![0.0; 22];
+    let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref }, &mut tau);
+    assert_eq!(status, ControlStatus::Ok, "{:?}", ctrl.status());
+    (robot, ctrl, tau, q, v)
+}
+
+fn check_physics(mode: Mode) {
+    let settings = WbcSettings::default();
+    let (robot, ctrl, tau, q, v) = solved_tick(mode, settings.clone(), 0.2);
+    let layout = *ctrl.layout();
+    let x = ctrl.solution();
+    let vdot = x.rows(0, robot.model.nv()).into_owned();
+    let tick = ctrl.tick_data();
+    // Equations of motion against RNEA: rnea(q, v, vdot) = S' tau + sum J_c' f.
+    let mut data = Data::new(&robot.model);
+    let id = rnea(&robot.model, &mut data, &q, &v, &vdot).unwrap().clone();
+    let mut generalized = DVector::zeros(robot.model.nv());
+    for (i, c) in tick.contacts.iter().enumerate() {
+        let f = x.fixed_rows::<3>(layout.force(i).start).into_owned();
+        generalized += c.jacobian.transpose() * f;
+        // Friction cone and normal-force bounds.
+        let mu = settings.contact.friction;
+        assert!(f.xy().norm() <= mu * f.z + 1e-6, "contact {i}: {f}");
+        assert!(f.z >= settings.contact.normal_force_min_n - 1e-6 && f.z <= settings.contact.normal_force_max_n + 1e-6);
+        // Rolling without slip at acceleration level.
+        let a_c = &c.jacobian * &vdot + c.bias + settings.contact.slip_velocity_gain * c.velocity;
+        assert!(a_c.norm() < 1e-6, "{mode:?}: contact {i} accelerates: {a_c}");
+    }
+    for (k, j) in robot.model.joints().iter().enumerate() {
+        generalized[j.idx_v] += tau[k];
+        assert!(tau[k].abs() <= settings.torque.limit_fraction * j.limits.effort + 1e-6, "{}: {}", j.name, tau[k]);
+    }
+    let residual = (&id - &generalized).amax();
+    assert!(residual < 1e-6, "{mode:?}: equations of motion violated by {residual}");
+}
+
+#[test]
+fn a_wqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_limits() {
+    check_physics(Mode::Weighted);
+}
+
+#[test]
+fn an_hqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_limits() {
+    check_physics(Mode::Hierarchical);
+}
+
+#[test]
+fn the_pyramid_option_keeps_forces_inside_the_inscribed_pyramid() {
+    let mut s = WbcSettings::default();
+    s.contact.cone = wqm_wbc::ConeKind::Pyramid;
+    let (_, ctrl, ..) = solved_tick(Mode::Weighted, s.clone(), 0.2);
+    let layout = *ctrl.layout();
+    for i in 0..4 {
+        let f = ctrl.solution().fixed_rows::<3>(layout.force(i).start).into_owned();
+        let bound = s.contact.friction / std::f64::consts::SQRT_2 * f.z + 1e-6;
+        assert!(f.x.abs() <= bound && f.y.abs() <= bound, "{f}");
+    }
+}
+
+fn hierarchy(levels: &[&[&str]]) -> WbcSettings {
+    let mut s = WbcSettings::default();
+    s.hqp.levels = levels.iter().map(|l| l.iter().map(|n| n.to_string()).collect()).collect();
+    s
+}
+
+/// The weighted objective of the tasks `kinds` at the controller's solution.
+fn objective(ctrl: &WbcController, kinds: &[TaskKind]) -> f64 {
+    let rows = ctrl.task_rows();
+    let s = ctrl.settings();
+    let x = ctrl.solution();
+    let phase = ctrl.status().phase_d;
+    let a = s.hqp.activation_min;
+    kinds
+        .iter()
+        .map(|&k| {
+            let scale = match k {
+                TaskKind::EePose => ((1.0 - phase - a) / (1.0 - a)).max(0.0),
+                TaskKind::ArmStow => ((phase - a) / (1.0 - a)).max(0.0),
+                _ => 1.0,
+            };
+            let r = rows.range[k as usize].clone();
+            let res = rows.a.rows(r.start, r.len()) * x - rows.b.rows(r.start, r.len());
+            k.weight(s) * scale * res.norm_squared()
+        })
+        .sum()
+}
+
+#[test]
+fn in_the_hqp_a_conflicting_lower_level_never_changes_the_optimum_of_the_levels_above() {
+    // eps_ref where D = 1/2: the EE task and the arm stow task are both active, and they
+    // conflict (the stow pose puts the EE elsewhere).
+    let top: &[&str] = &["trunk_posture"];
+    let second: &[&str] = &["ee_pose", "drive", "wheel_placement"];
+    let eps = 1.3;
+    let (_, base, ..) = solved_tick(Mode::Hierarchical, hierarchy(&[top, second]), eps);
+    let (_, more, ..) = solved_tick(Mode::Hierarchical, hierarchy(&[top, second, &["arm_stow"], &["posture", "torque"]]), eps);
+    let level2 = [TaskKind::EePose, TaskKind::Drive, TaskKind::WheelPlacement];
+    let o_base = objective(&base, &level2);
+    let o_more = objective(&more, &level2);
+    let t_base = base.status().residual(TaskKind::TrunkPosture);
+    let t_more = more.status().residual(TaskKind::TrunkPosture);
+    assert!((t_more - t_base).abs() <= 1e-3, "trunk level changed: {t_base} -> {t_more}");
+    assert!((o_more - o_base).abs() <= 1e-3 * (1.0 + o_base), "second level changed: {o_base} -> {o_more}");
+    // The lower level did act: the stow residual went down.
+    let s_base = base.status().residual(TaskKind::ArmStow);
+    let s_more = more.status().residual(TaskKind::ArmStow);
+    assert!(s_more < s_base, "stow residual {s_base} -> {s_more}");
+    // Whereas in the weighted QP the same conflicting task does move the EE optimum.
+    let mut without = WbcSettings::default();
+    without.arm_stow.weight = 0.0;
+    let (_, w0, ..) = solved_tick(Mode::Weighted, without, eps);
+    let (_, w1, ..) = solved_tick(Mode::Weighted, WbcSettings::default(), eps);
+    let e0 = w0.status().residual(TaskKind::EePose);
+    let e1 = w1.status().residual(TaskKind::EePose);
+    assert!(e1 > e0 + 1e-2, "weighted: the stow task should trade against the EE: {e0} -> {e1}");
+}
+
+fn fallback_is_safe(mode: Mode, q: &DVector<f64>, v: &DVector<f64>, settings: WbcSettings) -> ControlStatus {
+    let robot = Robot::wqm().unwrap();
+    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
+    let contact = [true; 4];
+    let (q0, v0) = state(&robot);
+    let m0 = Measurement { t_s: 0.0, q: &q0, v: &v0, wheel_contact: &contact };
+    ctrl.reset(&m0);
+    let target = placements(&robot, &q0).o_m_f[robot.ids.ee_frame];
+    let command = EeCommand { world_from_target: target, eps_ref: 0.0 };
+    let mut tau = vec![0.0; 22];
+    let mut last = ControlStatus::Ok;
+    for k in 0..3 {
+        let m = Measurement { t_s: 0.002 * k as f64, q, v, wheel_contact: &contact };
+        last = ctrl.control(&m, &command, &mut tau);
+        for (t, j) in tau.iter().zip(robot.model.joints()) {
+            assert!(t.is_finite() && t.abs() <= j.limits.effort, "{}: {t}", j.name);
+        }
+        assert_eq!(ctrl.status().fallback.is_some(), matches!(last, ControlStatus::Fallback(_)));
+    }
+    last
+}
+
+#[test]
+fn a_non_finite_state_gives_the_fallback_with_finite_torques_in_limits() {
+    let robot = Robot::wqm().unwrap();
+    let (mut q, mut v) = state(&robot);
+    q[9] = f64::NAN;
+    v[3] = f64::INFINITY;
+    for mode in [Mode::Weighted, Mode::Hierarchical] {
+        let status = fallback_is_safe(mode, &q, &v, WbcSettings::default());
+        assert!(matches!(&status, ControlStatus::Fallback(why) if why.contains("non-finite")), "{status:?}");
+    }
+}
+
+#[test]
+fn a_state_of_the_wrong_length_gives_the_fallback_naming_the_lengths() {
+    let robot = Robot::wqm().unwrap();
+    let (q, _) = state(&robot);
+    let v = DVector::zeros(27);
+    let status = fallback_is_safe(Mode::Weighted, &q, &v, WbcSettings::default());
+    assert!(matches!(&status, ControlStatus::Fallback(why) if why.contains("v 27 (expected 28)")), "{status:?}");
+}
+
+#[test]
+fn a_solver_that_stops_early_gives_the_fallback_and_says_so() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut s = WbcSettings::default();
+    s.solver.max_iter = 1;
+    for mode in [Mode::Weighted, Mode::Hierarchical] {
+        let status = fallback_is_safe(mode, &q, &v, s.clone());
+        assert!(matches!(&status, ControlStatus::Fallback(why) if why.contains("MaxIterations")), "{mode:?}: {status:?}");
+    }
+}
+
+#[test]
+fn an_unreachable_target_far_away_still_gives_finite_torques_in_limits() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    for mode in [Mode::Weighted, Mode::Hierarchical] {
+        let mut ctrl = WbcController::new(&robot, mode, WbcSettings::default()).unwrap();
+        let contact = [true; 4];
+        let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+        ctrl.reset(&m);
+        let far = SE3::new(nalgebra::Matrix3::identity(), Vector3::new(100.0, -50.0, 30.0));
+        let mut tau = vec![0.0; 22];
+        let status = ctrl.control(&m, &EeCommand { world_from_target: far, eps_ref: 0.1 }, &mut tau);
+        assert_eq!(status, ControlStatus::Ok, "{mode:?}");
+        assert_eq!(ctrl.status().outcome, SolverOutcome::Solved);
+        for (t, j) in tau.iter().zip(robot.model.joints()) {
+            assert!(t.is_finite() && t.abs() <= j.limits.effort);
+        }
+    }
+}
+
+#[test]
+fn a_wheel_out_of_contact_carries_no_force() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, WbcSettings::default()).unwrap();
+    let contact = [true, true, false, true];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let target = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let mut tau = vec![0.0; 22];
+    assert_eq!(ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 0.0 }, &mut tau), ControlStatus::Ok);
+    let f = ctrl.solution().fixed_rows::<3>(ctrl.layout().force(2).start).into_owned();
+    assert!(f.norm() < 1e-6, "{f}");
+    let others: f64 = (0..4).filter(|&i| i != 2).map(|i| ctrl.solution()[ctrl.layout().force(i).start + 2]).sum();
+    assert!(others > 0.5 * robot.model.total_mass() * 9.81);
+}
