@@ -1,2 +1,57 @@
-//! One control tick of the whole-body controllers on the wqm with four wheel contacts.
-fn main() {}
+//! One control tick of the whole-body controllers (model update, references, formulation,
+//! Clarabel solve(s), torque extraction) on the wqm with four wheel contacts, for the weighted
+//! and the hierarchical QP, updating the fixed-pattern Clarabel problems in place (default) or
+//! rebuilding them every tick. Run: `cargo bench -p wqm-wbc --bench wbc_tick`.
+//!
+//! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
+//! that every tick solves a fresh problem.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{DVector, Vector3};
+use std::hint::black_box;
+use wqm_models::{Controller, EeCommand, Measurement, Robot, SE3};
+use wqm_wbc::{Mode, WbcController, WbcSettings};
+
+fn benches(c: &mut Criterion) {
+    let robot = Robot::wqm().expect("embedded robot");
+    let q0 = robot.pose_q("stand").expect("stand pose");
+    let nv = robot.model.nv();
+    let mut data = wqm_models::Data::new(&robot.model);
+    wqm_models::forward_kinematics(&robot.model, &mut data, &q0).expect("fk");
+    wqm_models::update_frame_placements(&robot.model, &mut data);
+    let ee = data.o_m_f[robot.ids.ee_frame];
+    let command = EeCommand { world_from_target: SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, 0.02, -0.03)), eps_ref: 0.1 };
+    let contact = [true; 4];
+    let mut group = c.benchmark_group("wbc_tick");
+    for (name, mode, rebuild) in [
+        ("wqp", Mode::Weighted, false),
+        ("hqp", Mode::Hierarchical, false),
+        ("wqp_rebuild", Mode::Weighted, true),
+        ("hqp_rebuild", Mode::Hierarchical, true),
+    ] {
+        let mut s = WbcSettings::default();
+        s.solver.rebuild_each_tick = rebuild;
+        s.solver.time_limit_s = 1.0;
+        let mut ctrl = WbcController::new(&robot, mode, s).expect("controller");
+        let mut q = q0.clone();
+        let mut v = DVector::zeros(nv);
+        ctrl.reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact });
+        let mut tau = vec![0.0; 22];
+        let mut k = 0u64;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                k += 1;
+                let phase = (k % 200) as f64 / 200.0 * std::f64::consts::TAU;
+                v[0] = 0.02 * phase.sin();
+                v[4] = 0.05 * phase.cos();
+                q[2] = q0[2] + 0.002 * phase.sin();
+                let m = Measurement { t_s: 0.002 * k as f64, q: &q, v: &v, wheel_contact: &contact };
+                black_box(ctrl.control(&m, &command, &mut tau));
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches_group, benches);
+criterion_main!(benches_group);
