@@ -11,8 +11,8 @@
 //!          -f_iz <= -f_min,  f_iz <= f_max                normal force bounds
 //!          [pyramid rows |f_ix|, |f_iy| <= mu/sqrt2 f_iz]
 //!          +-(M_j vdot - J_cj' f) <= tau_max,j -+ h_j     torque limits of all actuators
-//!          +-qdd_j - w_j <= +-bound_j                     joint position/velocity limits (slack w)
-//!          -w <= 0
+//!          +-qdd_j - w_j <= +-bound_j                     joint position/velocity limits (slack w,
+//!                                                         minimised; never negative at the optimum)
 //! soc:     ||(f_ix, f_iy)|| <= mu f_iz                    exact friction cones
 //! ```
 //!
@@ -45,8 +45,6 @@ pub struct PhysicsRows {
     pub torque: usize,
     /// First joint-limit row.
     pub joint_limits: usize,
-    /// First slack-sign row.
-    pub slack_sign: usize,
     /// First cone row.
     pub cones: usize,
     /// Cone row counts.
@@ -66,14 +64,15 @@ impl PhysicsRows {
         let pyramid = force_bounds + 2 * nc;
         let torque = pyramid + if cone == ConeKind::Pyramid { 4 * nc } else { 0 };
         let joint_limits = torque + 2 * nj;
-        let slack_sign = joint_limits + 2 * nj;
-        let cones = slack_sign + layout.n_slack();
+        // No sign rows for the slacks: a slack widens both bounds of its joint, so a negative
+        // one would only tighten them, and minimising its square never picks one.
+        let cones = joint_limits + 2 * nj;
         let counts = ConeRows {
             zero,
             nonneg: cones - zero,
             soc3: if cone == ConeKind::Soc { nc } else { 0 },
         };
-        Self { eom, rolling, carried: (carried_start, carried), force_bounds, pyramid, torque, joint_limits, slack_sign, cones, counts }
+        Self { eom, rolling, carried: (carried_start, carried), force_bounds, pyramid, torque, joint_limits, cones, counts }
     }
 }
 
@@ -150,9 +149,6 @@ pub fn physics_pattern(
             set(rows.joint_limits + 2 * k, layout.slack(k));
             set(rows.joint_limits + 2 * k + 1, layout.slack(k));
         }
-    }
-    for k in 0..layout.n_slack() {
-        set(rows.slack_sign + k, layout.slack(k));
     }
     mask
 }
@@ -261,10 +257,6 @@ pub fn fill_physics(
             a[(j_up, layout.slack(k))] = -1.0;
             a[(j_lo, layout.slack(k))] = -1.0;
         }
-    }
-    for k in 0..layout.n_slack() {
-        a[(rows.slack_sign + k, layout.slack(k))] = -1.0;
-        b[rows.slack_sign + k] = 0.0;
     }
 }
 
@@ -493,6 +485,11 @@ impl Hqp {
         mut report: impl FnMut(usize, &LevelResult),
     ) -> Result<(), SolveFailure> {
         for (li, level) in self.levels.iter_mut().enumerate() {
+            // A level below the first whose tasks are all out of phase (the stow level in the
+            // manipulation phase) cannot change the optimum: skip its solve.
+            if li > 0 && level.tasks.iter().all(|k| !active[*k as usize] || weights[*k as usize] <= 0.0) {
+                continue;
+            }
             let qp = &mut level.qp;
             let n_phys = level.layout.without_slacks().n();
             qp.p.fill(0.0);

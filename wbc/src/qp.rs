@@ -140,6 +140,7 @@ impl FixedQp {
             tol_gap_abs: s.tolerance,
             tol_gap_rel: s.tolerance,
             tol_feas: s.tolerance,
+            iterative_refinement_enable: s.iterative_refinement,
             ..DefaultSettings::default()
         };
         Self {

@@ -367,6 +367,10 @@ pub struct SolverSettings {
     pub rebuild_each_tick: bool,
     /// Weight of the Tikhonov term `||x||^2` that makes every QP strictly convex (default 1e-6).
     pub regularization: f64,
+    /// Clarabel's iterative refinement of each KKT solve (default false: on the wqm it costs a
+    /// third of the solve time, measured 1.26 -> 0.96 ms per weighted tick, and the solutions
+    /// still satisfy the equations of motion to 1e-6 without it).
+    pub iterative_refinement: bool,
 }
 
 impl Default for SolverSettings {
@@ -378,6 +382,7 @@ impl Default for SolverSettings {
             accept_almost_solved: true,
             rebuild_each_tick: false,
             regularization: 1e-6,
+            iterative_refinement: false,
         }
     }
 }
