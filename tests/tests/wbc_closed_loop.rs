@@ -186,6 +186,21 @@ fn reach_behind(mode: Mode) {
     assert!(e_p < 0.02 && e_r < 0.05, "{mode:?}: error {e_p} m {e_r} rad at the end");
 }
 
+fn reach_aside(mode: Mode) {
+    let start = start_ee();
+    let target = SE3::new(start.rotation, start.translation + Vector3::new(0.0, 3.0, 0.0));
+    let r = run(mode, 25.0, command_with_schedule(start, target, 0.5), None);
+    let (e_p, e_r) = mean_errors(&r, 24.0);
+    eprintln!(
+        "{mode:?} aside: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
+        r.failed,
+        r.fallbacks,
+        r.final_base - r.start_base
+    );
+    check_clean(mode, &r);
+    assert!(e_p < 0.05 && e_r < 0.1, "{mode:?}: error {e_p} m {e_r} rad at the end");
+}
+
 fn survive_push(mode: Mode) {
     let ee = start_ee();
     let push = Push { start_s: 1.0, duration_s: 0.2, force_n: [0.0, 50.0, 0.0], torque_nm: [0.0; 3] };
@@ -245,4 +260,20 @@ fn wqp_survives_a_50_n_push() {
 #[test]
 fn hqp_survives_a_50_n_push() {
     survive_push(Mode::Hierarchical);
+}
+
+// Known failure, kept visible for the next step: the robot turns by skid steering and drives
+// 2.3 m toward the stance, then slips and falls at t = 9.2 s as the EE task takes over while
+// driving forward (a front wheel spins up to 2.8 times its velocity limit). The same transition
+// works when reversing (the test above).
+#[test]
+#[ignore = "known failure: falls during the loco-to-mani transition after a 90 degree turn"]
+fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
+    reach_aside(Mode::Weighted);
+}
+
+#[test]
+#[ignore = "known failure: falls during the loco-to-mani transition after a 90 degree turn"]
+fn hqp_reaches_a_target_three_metres_to_the_side_by_turning() {
+    reach_aside(Mode::Hierarchical);
 }
