@@ -17,7 +17,7 @@ struct Run {
     errors: Vec<(f64, f64, f64)>,
     final_base: Vector3<f64>,
     start_base: Vector3<f64>,
-    /// Solver iterations and solve time per tick.
+    /// Solver iterations and the controller's wall time per tick.
     solves: Vec<(u32, f64)>,
 }
 
@@ -59,7 +59,7 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
             }
             out.first_fallback.get_or_insert(format!("t = {t:.3}: {why}"));
         }
-        out.solves.push((ctrl.status().iterations, ctrl.status().solve_time_s));
+        out.solves.push((ctrl.status().iterations, ctrl.status().tick_time_s));
         for (x, j) in tau.iter().zip(robot.model.joints()) {
             assert!(x.is_finite());
             out.worst_torque_ratio = out.worst_torque_ratio.max(x.abs() / j.limits.effort);
@@ -80,10 +80,11 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
     st.sort_by(f64::total_cmp);
     if !it.is_empty() {
         eprintln!(
-            "{mode:?}: iterations median {} max {}, solve time median {:.0} us max {:.0} us, fallbacks {}",
+            "{mode:?}: iterations median {} max {}, tick time median {:.0} us p99 {:.0} us max {:.0} us, fallbacks {}",
             it[it.len() / 2],
             it[it.len() - 1],
             st[st.len() / 2] * 1e6,
+            st[st.len() * 99 / 100] * 1e6,
             st[st.len() - 1] * 1e6,
             out.fallbacks
         );

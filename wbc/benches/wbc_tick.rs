@@ -23,13 +23,27 @@ fn benches(c: &mut Criterion) {
     let command = EeCommand { world_from_target: SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, 0.02, -0.03)), eps_ref: 0.1 };
     let contact = [true; 4];
     let mut group = c.benchmark_group("wbc_tick");
-    for (name, mode, rebuild) in [
-        ("wqp", Mode::Weighted, false),
-        ("hqp", Mode::Hierarchical, false),
-        ("wqp_rebuild", Mode::Weighted, true),
-        ("hqp_rebuild", Mode::Hierarchical, true),
+    for (name, mode, rebuild, levels) in [
+        ("wqp", Mode::Weighted, false, None),
+        ("hqp", Mode::Hierarchical, false, None),
+        ("wqp_rebuild", Mode::Weighted, true, None),
+        ("hqp_rebuild", Mode::Hierarchical, true, None),
+        // Regularisation weighted inside the task level instead of a level of its own.
+        (
+            "hqp_two_task_levels",
+            Mode::Hierarchical,
+            false,
+            Some(vec![
+                vec!["trunk_posture"],
+                vec!["ee_pose", "drive", "wheel_placement", "posture", "contact_force", "torque"],
+                vec!["arm_stow"],
+            ]),
+        ),
     ] {
         let mut s = WbcSettings::default();
+        if let Some(levels) = levels {
+            s.hqp.levels = levels.iter().map(|l: &Vec<&str>| l.iter().map(|n| n.to_string()).collect()).collect();
+        }
         s.solver.rebuild_each_tick = rebuild;
         s.solver.time_limit_s = 1.0;
         let mut ctrl = WbcController::new(&robot, mode, s).expect("controller");
