@@ -1,7 +1,7 @@
 //! The whole-body QP controllers in closed loop with the shared simulator: the claims of the
 //! wbc issue, for both the weighted and the hierarchical controller.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use wqm_models::{spatial::log3, Controller, EeCommand, Measurement, Robot, SE3};
 use wqm_sim::{Push, Sim, SimSettings, Terrain};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
@@ -263,10 +263,13 @@ fn hqp_survives_a_50_n_push() {
     survive_push(Mode::Hierarchical);
 }
 
-// Known failure, kept visible for the next step: the robot turns by skid steering and drives
-// 2.3 m toward the stance, then slips and falls at t = 9.2 s as the EE task takes over while
-// driving forward (a front wheel spins up to 2.8 times its velocity limit). The same transition
-// works when reversing (the test above).
+// Known failure, kept visible for the next step. The robot turns by skid steering, but the
+// turn stalls at 1.14 of the planned 1.40 rad (the QP models the wheels without lateral slip,
+// so it under-asks the yaw torque), drives 2.3 m along the short heading, and as the EE task
+// takes over (D < 0.95) with the target off the heading, the EE task swings the trunk in yaw,
+// which the no-slip model cannot represent: the wheels spin up (2.8 times their velocity
+// limit) and the robot falls at t = 9.2 s. The same transition works when reversing without a
+// turn (the test above).
 #[test]
 #[ignore = "known failure: falls during the loco-to-mani transition after a 90 degree turn"]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {

@@ -175,6 +175,7 @@ pub fn joint_acceleration_bounds(robot: &Robot, s: &WbcSettings, tick: &TickData
 
 /// Writes the physics rows' values into `qp.a`, `qp.b`. `slack_values` widens the joint-limit
 /// rows when the problem carries no slack variables (the HQP below level 0).
+#[allow(clippy::too_many_arguments)]
 pub fn fill_physics(
     robot: &Robot,
     s: &WbcSettings,

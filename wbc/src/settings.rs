@@ -495,7 +495,8 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a value in (0, 1]"));
             }
         }
-        if !(self.solver.time_limit_s > 0.0) || self.solver.max_iter == 0 || !(self.solver.tolerance > 0.0) {
+        let positive = |x: f64| x > 0.0;
+        if !positive(self.solver.time_limit_s) || self.solver.max_iter == 0 || !positive(self.solver.tolerance) {
             return Err("solver: time_limit_s, max_iter and tolerance must be > 0".to_string());
         }
         if !(0.0..1.0).contains(&self.hqp.activation_min) {
