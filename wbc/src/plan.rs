@@ -190,15 +190,25 @@ impl Planner {
         let dyaw = goal_yaw - self.trunk_yaw;
         let max_dyaw = self.drive.max_yaw_rate_rad_s * dt;
         self.trunk_yaw += dyaw.clamp(-max_dyaw, max_dyaw);
-        let (trunk_velocity_xy, trunk_yaw_rate) =
+        let (mut trunk_velocity_xy, trunk_yaw_rate) =
             if dt > 0.0 { ((self.trunk_xy - prev_xy) / dt, (self.trunk_yaw - prev_yaw) / dt) } else { (Vector2::zeros(), 0.0) };
+        // While driving, the wheels can only move the trunk along its heading: ask for the
+        // reference's component along the actual heading and nothing across it. A turn that
+        // fell short (skid steering under-delivers) then ends the drive on the heading line
+        // nearest the planned stance instead of fighting the rolling constraint sideways.
+        let mut trunk_xy = self.trunk_xy;
+        if self.plan.is_some_and(|p| p.drives) {
+            let heading = Vector2::new(base_yaw.cos(), base_yaw.sin());
+            trunk_xy = base_xy + heading * heading.dot(&(self.trunk_xy - base_xy));
+            trunk_velocity_xy = heading * heading.dot(&trunk_velocity_xy);
+        }
         References {
             eps_ref: command.eps_ref,
             phase_d,
             ee_target: target,
             ee_velocity: self.ee_velocity,
             ee_acceleration: self.ee_acceleration,
-            trunk_xy: self.trunk_xy,
+            trunk_xy,
             trunk_velocity_xy,
             // Unwrapped next to the current yaw, so that the PD error is the short way round.
             trunk_yaw: base_yaw + wrap_angle(self.trunk_yaw - base_yaw),
@@ -334,6 +344,23 @@ mod tests {
         }
         let v = r.unwrap().ee_velocity;
         assert!((v[0] - 0.1).abs() < 1e-6 && v.rows(1, 5).norm() < 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn while_driving_the_reference_never_asks_the_trunk_to_move_sideways() {
+        let mut p = planner();
+        // Plan a drive straight behind, then measure the base turned by 0.3 rad.
+        p.update(0.0, &SE3::identity(), &command(-3.0, 0.0, 6.0), Some(0.0));
+        let turned = SE3::new(wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, 0.3)), Vector3::zeros());
+        let mut r = None;
+        for k in 1..2000 {
+            let t = k as f64 * 0.002;
+            r = Some(p.update(t, &turned, &command(-3.0, 0.0, (6.0 - 0.5 * t).max(0.0)), Some(0.0)));
+        }
+        let r = r.unwrap();
+        let lateral = Vector2::new(-(0.3f64).sin(), (0.3f64).cos());
+        assert!(r.trunk_xy.dot(&lateral).abs() < 1e-12 && r.trunk_velocity_xy.dot(&lateral).abs() < 1e-12);
+        assert!(r.trunk_xy.norm() > 0.1, "the reference moves along the heading: {:?}", r.trunk_xy);
     }
 
     #[test]
