@@ -12,6 +12,7 @@
 // Library code handles errors; tests may unwrap.
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+pub mod metrics;
 pub mod model_cmd;
 pub mod policy_cmd;
 pub mod sim_cmd;
