@@ -15,4 +15,5 @@
 pub mod metrics;
 pub mod model_cmd;
 pub mod policy_cmd;
+pub mod scenario;
 pub mod sim_cmd;
