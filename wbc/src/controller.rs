@@ -372,7 +372,8 @@ impl Controller for WbcController {
         self.fallback_ticks = 0;
         self.status = WbcStatus::default();
         self.last_good.fill(0.0);
-        // Warm the model buffers (and the solver's pattern) with the measured state; the first
+        // Warm the model buffers with the measured state (the solvers are built on the first
+        // tick, from real data); the first
         // fallback, if any, then holds zero torques plus damping.
         let _ = self.tick.update(&self.robot, m.q, m.v, m.wheel_contact);
     }

@@ -40,6 +40,11 @@ pub fn wrap_angle(a: f64) -> f64 {
     x
 }
 
+/// A plan turns only when the stance heading differs by more than this, rad.
+const TURN_MIN_RAD: f64 = 0.05;
+/// Share of the drive progress spent turning before the trunk moves.
+const TURN_SHARE: f64 = 0.3;
+
 fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
@@ -251,7 +256,7 @@ impl Planner {
         let span = p.eps_0 - self.phase.mu;
         let s = if span > 1e-9 { ((p.eps_0 - eps_ref) / span).clamp(0.0, 1.0) } else { 1.0 };
         let turn = p.stance_yaw - p.start_yaw;
-        let turn_share = if turn.abs() > 0.05 { 0.3 } else { 0.0 };
+        let turn_share = if turn.abs() > TURN_MIN_RAD { TURN_SHARE } else { 0.0 };
         let yaw = p.start_yaw + turn * if turn_share > 0.0 { smoothstep(s / turn_share) } else { 1.0 };
         let drive = smoothstep((s - turn_share) / (1.0 - turn_share));
         (p.start_xy + (p.stance_xy - p.start_xy) * drive, yaw)

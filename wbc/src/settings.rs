@@ -153,6 +153,8 @@ pub struct DriveSettings {
     pub max_yaw_rate_rad_s: f64,
     /// Horizontal position error clip, m (default 0.3).
     pub max_error_m: f64,
+    /// Yaw error clip, rad (default 0.5).
+    pub max_yaw_error_rad: f64,
 }
 
 impl Default for DriveSettings {
@@ -169,6 +171,7 @@ impl Default for DriveSettings {
             max_speed_mps: 0.8,
             max_yaw_rate_rad_s: 0.8,
             max_error_m: 0.3,
+            max_yaw_error_rad: 0.5,
         }
     }
 }
@@ -280,7 +283,8 @@ pub struct LimitSettings {
     pub joint_acc_max_rad_s2: f64,
     /// Fraction of the URDF velocity limit used (default 0.9).
     pub velocity_fraction: f64,
-    /// Weight of the squared slacks in the weighted QP (default 1e4).
+    /// Weight of the squared slacks in the weighted QP and in the hierarchy's first level,
+    /// relative to that level's task scale (default 1e4).
     pub slack_weight: f64,
 }
 
@@ -369,7 +373,8 @@ pub struct SolverSettings {
     pub regularization: f64,
     /// Clarabel's iterative refinement of each KKT solve (default false: on the wqm it costs a
     /// third of the solve time, measured 1.26 -> 0.96 ms per weighted tick, and the solutions
-    /// still satisfy the equations of motion to 1e-6 without it).
+    /// still satisfy the equations of motion to 1e-6 without it). Measured before the slack
+    /// sign rows were removed; not re-measured since.
     pub iterative_refinement: bool,
 }
 
@@ -460,7 +465,7 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value >= 0"));
             }
         }
-        let positive: [(&str, f64); 12] = [
+        let positive: [(&str, f64); 13] = [
             ("ee.max_error_m", self.ee.max_error_m),
             ("ee.max_error_rad", self.ee.max_error_rad),
             ("ee.feedforward_filter_s", self.ee.feedforward_filter_s),
@@ -468,6 +473,7 @@ impl WbcSettings {
             ("drive.max_speed_mps", self.drive.max_speed_mps),
             ("drive.max_yaw_rate_rad_s", self.drive.max_yaw_rate_rad_s),
             ("drive.max_error_m", self.drive.max_error_m),
+            ("drive.max_yaw_error_rad", self.drive.max_yaw_error_rad),
             ("contact.friction", self.contact.friction),
             ("limits.horizon_s", self.limits.horizon_s),
             ("limits.joint_acc_max_rad_s2", self.limits.joint_acc_max_rad_s2),

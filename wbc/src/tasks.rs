@@ -322,7 +322,7 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
                 b[row0 + k] =
                     s.drive.kp_xy * e[k] + s.drive.kd_xy * (r.trunk_velocity_xy[k] - base.twist[k]) - base.bias[k];
             }
-            let e_yaw = (r.trunk_yaw - yaw).clamp(-0.5, 0.5);
+            let e_yaw = (r.trunk_yaw - yaw).clamp(-s.drive.max_yaw_error_rad, s.drive.max_yaw_error_rad);
             b[row0 + 2] = s.drive.kp_yaw * e_yaw + s.drive.kd_yaw * (r.trunk_yaw_rate - base.twist[5]) - base.bias[5];
         }
         TaskKind::ArmStow => {

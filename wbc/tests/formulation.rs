@@ -34,13 +34,8 @@ fn placements(robot: &Robot, q: &DVector<f64>) -> Data {
     data
 }
 
-/// Twist (world-aligned) between placements h apart: (dp / h, log3(R1 R0') / h).
-fn fd_twist(a: &SE3, b: &SE3, h: f64) -> (Vector3<f64>, Vector3<f64>) {
-    ((b.translation - a.translation) / h, log3(&(b.rotation * a.rotation.transpose())) / h)
-}
-
-#[test]
-fn ee_base_and_wheel_centre_jacobians_match_finite_differences() {
+/// The tick data at `state` and the placements at q and after integrating v for h.
+fn tick_and_step() -> (Robot, TickData, DVector<f64>, Data, Data, f64) {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
     let mut tick = TickData::new(&robot).unwrap();
@@ -50,6 +45,17 @@ fn ee_base_and_wheel_centre_jacobians_match_finite_differences() {
     integrate(&robot.model, &q, &v, h, &mut q1).unwrap();
     let d0 = placements(&robot, &q);
     let d1 = placements(&robot, &q1);
+    (robot, tick, v, d0, d1, h)
+}
+
+/// Twist (world-aligned) between placements h apart: (dp / h, log3(R1 R0') / h).
+fn fd_twist(a: &SE3, b: &SE3, h: f64) -> (Vector3<f64>, Vector3<f64>) {
+    ((b.translation - a.translation) / h, log3(&(b.rotation * a.rotation.transpose())) / h)
+}
+
+#[test]
+fn ee_base_and_wheel_centre_jacobians_match_finite_differences() {
+    let (_robot, tick, v, d0, d1, h) = tick_and_step();
     let frames: Vec<&wqm_wbc::kinematics::FrameKin> =
         [&tick.ee, &tick.base].into_iter().chain(tick.wheel_centers.iter()).collect();
     for fk in frames {
@@ -64,15 +70,7 @@ fn ee_base_and_wheel_centre_jacobians_match_finite_differences() {
 
 #[test]
 fn the_rolling_contact_jacobian_is_the_velocity_of_the_rim_point_under_the_axle() {
-    let robot = Robot::wqm().unwrap();
-    let (q, v) = state(&robot);
-    let mut tick = TickData::new(&robot).unwrap();
-    tick.update(&robot, &q, &v, &[true; 4]).unwrap();
-    let h = 1e-6;
-    let mut q1 = q.clone();
-    integrate(&robot.model, &q, &v, h, &mut q1).unwrap();
-    let d0 = placements(&robot, &q);
-    let d1 = placements(&robot, &q1);
+    let (robot, tick, v, d0, d1, h) = tick_and_step();
     for (i, c) in tick.contacts.iter().enumerate() {
         // The material point of the wheel at the contact, followed for h.
         let wheel0 = d0.o_m_f[c.wheel.frame];
