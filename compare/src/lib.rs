@@ -12,7 +12,10 @@
 // Library code handles errors; tests may unwrap.
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+pub mod compare_cmd;
 pub mod metrics;
+pub mod output;
+pub mod runner;
 pub mod model_cmd;
 pub mod policy_cmd;
 pub mod scenario;

@@ -19,7 +19,14 @@
 //!   (this is how the seed's Table II column follows from its other two columns);
 //! - nominal deviation `1/T sum_t sum_wheels |p_i - p_n,i|` with `p_i` the wheel's xy in the
 //!   base frame and `p_n,i` its nominal xy, m;
-//! - reached: the first step with `d_p < 0.05 m` and `d_theta < 0.1 rad`, and when.
+//! - reached: every target of the trial (a trial may move its target, see
+//!   [`TrialMetrics::start_segment`]) was within `d_p < 0.05 m` and `d_theta < 0.1 rad` at some
+//!   step while it was the target; `time_to_reach_s` is the longest time from a target's start
+//!   to its first such step (for one target: the time from the trial's start).
+//!
+//! The runner samples these at its log rate (the rows of `steps.csv`), so that a notebook
+//! recomputes `trials.csv` from `steps.csv` exactly; QP solve times and fallbacks are recorded
+//! at every controller call ([`TrialMetrics::record_control`]).
 
 use nalgebra::Vector2;
 use wqm_models::{spatial::log3, SE3};
@@ -76,10 +83,6 @@ pub struct StepSample<'a> {
     pub world_from_target: SE3,
     /// Wheel-centre xy in the base frame, wheel order, m.
     pub wheel_xy_base: &'a [Vector2<f64>],
-    /// QP solve time of this step, s (`None` for controllers without a QP).
-    pub solve_time_s: Option<f64>,
-    /// Whether the controller fell back this step.
-    pub fallback: bool,
 }
 
 /// Per-trial results (one row of `trials.csv`).
@@ -111,9 +114,11 @@ pub struct TrialSummary {
     pub qp_solve_mean_us: Option<f64>,
     /// Largest QP solve time, us.
     pub qp_solve_max_us: Option<f64>,
-    /// Steps on which the controller fell back.
+    /// Controller calls that returned the fallback's torques.
     pub fallback_steps: usize,
-    /// Steps in the trial.
+    /// Controller calls in the trial.
+    pub control_steps: usize,
+    /// Sampled steps in the trial.
     pub steps: usize,
 }
 
@@ -132,11 +137,15 @@ pub struct TrialMetrics {
     pos_sum: f64,
     ang_sum: f64,
     frob_sum: f64,
-    reached_at: Option<f64>,
+    segment_start_s: f64,
+    segment_reached: bool,
+    all_reached: bool,
+    time_to_reach: f64,
     solve_sum: f64,
     solve_max: f64,
     solve_n: usize,
     fallbacks: usize,
+    controls: usize,
     failure: Option<String>,
 }
 
@@ -157,12 +166,37 @@ impl TrialMetrics {
             pos_sum: 0.0,
             ang_sum: 0.0,
             frob_sum: 0.0,
-            reached_at: None,
+            segment_start_s: 0.0,
+            segment_reached: false,
+            all_reached: true,
+            time_to_reach: 0.0,
             solve_sum: 0.0,
             solve_max: 0.0,
             solve_n: 0,
             fallbacks: 0,
+            controls: 0,
             failure: None,
+        }
+    }
+
+    /// A new target becomes active at `t_s` (the first one is active from 0 without a call):
+    /// the previous one counts as reached only if it was.
+    pub fn start_segment(&mut self, t_s: f64) {
+        self.all_reached &= self.segment_reached;
+        self.segment_reached = false;
+        self.segment_start_s = t_s;
+    }
+
+    /// One controller call: its QP solve time, s (`None` without a QP), and whether it fell back.
+    pub fn record_control(&mut self, solve_time_s: Option<f64>, fallback: bool) {
+        self.controls += 1;
+        if let Some(t) = solve_time_s {
+            self.solve_sum += t;
+            self.solve_max = self.solve_max.max(t);
+            self.solve_n += 1;
+        }
+        if fallback {
+            self.fallbacks += 1;
         }
     }
 
@@ -188,22 +222,15 @@ impl TrialMetrics {
         }
         self.dev_sum += s.wheel_xy_base.iter().zip(&self.nominal_xy).map(|(p, n)| (p - n).norm()).sum::<f64>();
         let e = PoseError::between(&s.world_from_target, &s.world_from_ee);
-        if self.reached_at.is_none() && e.position_m < REACHED_POSITION_M && e.angle_rad < REACHED_ANGLE_RAD {
-            self.reached_at = Some(s.t_s);
+        if !self.segment_reached && e.position_m < REACHED_POSITION_M && e.angle_rad < REACHED_ANGLE_RAD {
+            self.segment_reached = true;
+            self.time_to_reach = self.time_to_reach.max(s.t_s - self.segment_start_s);
         }
         if s.t_s >= self.window_start_s {
             self.window_steps += 1;
             self.pos_sum += e.position_m;
             self.ang_sum += e.angle_rad;
             self.frob_sum += e.frobenius;
-        }
-        if let Some(t) = s.solve_time_s {
-            self.solve_sum += t;
-            self.solve_max = self.solve_max.max(t);
-            self.solve_n += 1;
-        }
-        if s.fallback {
-            self.fallbacks += 1;
         }
     }
 
@@ -217,11 +244,12 @@ impl TrialMetrics {
         let mean = |sum: f64, n: usize| if n > 0 { sum / n as f64 } else { f64::NAN };
         let pos = mean(self.pos_sum, self.window_steps);
         let ang = mean(self.ang_sum, self.window_steps);
+        let reached = self.all_reached && self.segment_reached;
         TrialSummary {
             success: self.failure.is_none(),
             failure_reason: self.failure.clone(),
-            reached: self.reached_at.is_some(),
-            time_to_reach_s: self.reached_at,
+            reached,
+            time_to_reach_s: reached.then_some(self.time_to_reach),
             ee_pos_err_m: pos,
             ee_rot_err_rad: ang,
             ee_rot_err_frob: mean(self.frob_sum, self.window_steps),
@@ -232,6 +260,7 @@ impl TrialMetrics {
             qp_solve_mean_us: (self.solve_n > 0).then(|| 1e6 * self.solve_sum / self.solve_n as f64),
             qp_solve_max_us: (self.solve_n > 0).then_some(1e6 * self.solve_max),
             fallback_steps: self.fallbacks,
+            control_steps: self.controls,
             steps: self.steps,
         }
     }
@@ -264,6 +293,14 @@ pub struct Summary {
     pub ee_pos_err_std_m: f64,
     /// Standard deviation of the orientation error, rad.
     pub ee_rot_err_std_rad: f64,
+    /// Mean time to reach over the successful trials that reached, s.
+    pub time_to_reach_s: f64,
+    /// Mean QP solve time over every controller call of every trial (failed ones too), us.
+    pub qp_solve_mean_us: Option<f64>,
+    /// Largest QP solve time of any call, us.
+    pub qp_solve_max_us: Option<f64>,
+    /// Controller calls that fell back, over every trial.
+    pub fallback_steps: usize,
 }
 
 /// Aggregates trials as the seed does: failures count toward the success rate only.
@@ -291,6 +328,20 @@ pub fn summarize(trials: &[TrialSummary]) -> Summary {
         nominal_dev_m: mean(&|t| t.nominal_dev_m),
         ee_pos_err_std_m: std(&|t| t.ee_pos_err_m),
         ee_rot_err_std_rad: std(&|t| t.ee_rot_err_rad),
+        time_to_reach_s: {
+            let r: Vec<f64> = ok.iter().filter_map(|t| t.time_to_reach_s).collect();
+            if r.is_empty() { f64::NAN } else { r.iter().sum::<f64>() / r.len() as f64 }
+        },
+        qp_solve_mean_us: {
+            // Weighted by calls: the mean over every call, not the mean of trial means.
+            let (sum, n) = trials
+                .iter()
+                .filter_map(|t| t.qp_solve_mean_us.map(|m| (m * t.control_steps as f64, t.control_steps)))
+                .fold((0.0, 0usize), |a, b| (a.0 + b.0, a.1 + b.1));
+            (n > 0).then(|| sum / n as f64)
+        },
+        qp_solve_max_us: trials.iter().filter_map(|t| t.qp_solve_max_us).reduce(f64::max),
+        fallback_steps: trials.iter().map(|t| t.fallback_steps).sum(),
     }
 }
 
@@ -343,9 +394,8 @@ mod tests {
                 world_from_ee: pose(*x, *ang),
                 world_from_target: target,
                 wheel_xy_base: &[Vector2::new(w[0], w[1])],
-                solve_time_s: Some(1e-4 * (k + 1) as f64),
-                fallback: k == 1,
             });
+            m.record_control(Some(1e-4 * (k + 1) as f64), k == 1);
         }
         m
     }
@@ -369,7 +419,37 @@ mod tests {
         assert!(s.reached && s.success && s.failure_reason.is_none());
         assert!((s.qp_solve_mean_us.unwrap() - 250.0).abs() < 1e-9);
         assert!((s.qp_solve_max_us.unwrap() - 400.0).abs() < 1e-9);
-        assert_eq!((s.fallback_steps, s.steps), (1, 4));
+        assert_eq!((s.fallback_steps, s.control_steps, s.steps), (1, 4, 4));
+    }
+
+    #[test]
+    fn a_moved_target_must_be_reached_again_and_the_slowest_reach_counts() {
+        let mut m = TrialMetrics::new(0.0, vec![]);
+        let sample = |m: &mut TrialMetrics, t: f64, x: f64, target: f64| {
+            m.push(&StepSample {
+                t_s: t,
+                tau_nm: &[],
+                qdot: &[],
+                world_from_ee: pose(x, 0.0),
+                world_from_target: pose(target, 0.0),
+                wheel_xy_base: &[],
+            })
+        };
+        sample(&mut m, 0.0, 0.0, 0.5);
+        sample(&mut m, 0.5, 0.48, 0.5); // first target reached after 0.5 s
+        m.start_segment(1.0);
+        sample(&mut m, 1.0, 0.5, 3.0);
+        assert!(!m.finish().reached, "the second target is not reached yet");
+        sample(&mut m, 3.0, 2.99, 3.0); // reached 2 s after it was set
+        let s = m.finish();
+        assert!(s.reached);
+        assert_eq!(s.time_to_reach_s, Some(2.0));
+        // A segment that was never reached spoils the trial even if later ones are.
+        m.start_segment(4.0);
+        sample(&mut m, 4.0, 2.99, 0.0);
+        m.start_segment(5.0);
+        sample(&mut m, 5.0, 2.99, 2.99);
+        assert!(!m.finish().reached);
     }
 
     #[test]
@@ -388,6 +468,10 @@ mod tests {
         assert!((s.ee_pos_err_m - (0.03 + 0.05) / 2.0).abs() < 1e-12);
         assert!((s.ee_pos_err_std_m - 0.01).abs() < 1e-12);
         assert_eq!(s.reached_rate, 1.0);
+        assert!((s.time_to_reach_s - 0.2).abs() < 1e-12);
+        // Solve times over every call of every trial (the failed one too): 3 x (4 calls, 250 us).
+        assert!((s.qp_solve_mean_us.unwrap() - 250.0).abs() < 1e-9);
+        assert_eq!(s.fallback_steps, 3);
     }
 
     #[test]
@@ -400,9 +484,8 @@ mod tests {
             world_from_ee: SE3::new(Matrix3::identity(), Vector3::zeros()),
             world_from_target: SE3::new(Matrix3::identity(), Vector3::zeros()),
             wheel_xy_base: &[],
-            solve_time_s: None,
-            fallback: false,
         });
+        m.record_control(None, false);
         let s = m.finish();
         assert_eq!(s.qp_solve_mean_us, None);
         assert!(s.ee_pos_err_m.is_nan());

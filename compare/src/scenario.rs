@@ -5,16 +5,21 @@
 //! identical targets for the same (scenario, seed, trial), on any machine and any `--jobs`.
 
 use anyhow::{bail, Context, Result};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use wqm_models::{spatial::exp3, ArmIk, Robot, SE3};
+use wqm_sim::{Push, Terrain};
 
 /// The embedded scenario files, by name.
-pub const BUILTIN: [(&str, &str); 2] = [
+pub const BUILTIN: [(&str, &str); 6] = [
     ("fixed_points", include_str!("../scenarios/fixed_points.toml")),
     ("spatial_circle", include_str!("../scenarios/spatial_circle.toml")),
+    ("random_around", include_str!("../scenarios/random_around.toml")),
+    ("loco_mani", include_str!("../scenarios/loco_mani.toml")),
+    ("rough_terrain", include_str!("../scenarios/rough_terrain.toml")),
+    ("disturbed", include_str!("../scenarios/disturbed.toml")),
 ];
 
 /// A scenario.
@@ -25,6 +30,8 @@ pub struct Scenario {
     pub name: String,
     /// One line saying what it tests.
     pub description: String,
+    /// Trials run when the command line does not say.
+    pub trials: usize,
     /// Duration of a trial, s.
     pub duration_s: f64,
     /// Reference speed `v` of `eps_ref = max(eps_0 - v t, 0)`, 1/s.
@@ -33,6 +40,12 @@ pub struct Scenario {
     pub hold_window_s: f64,
     /// How targets are drawn.
     pub targets: Targets,
+    /// The ground (default flat).
+    #[serde(default)]
+    pub terrain: TerrainSpec,
+    /// Pushes, payload, friction and sensor noise (default none).
+    #[serde(default)]
+    pub disturbances: Disturbances,
 }
 
 /// Plane of a circle.
@@ -69,6 +82,93 @@ pub enum Targets {
         /// Plane of the circle.
         plane: Plane,
     },
+    /// One target anywhere around the robot (behind it too), held: the seed's ablation protocol.
+    RandomAround {
+        /// Range of the horizontal distance from the base, m.
+        distance_m: [f64; 2],
+        /// Range of the height above the ground, m.
+        height_m: [f64; 2],
+        /// Largest rotation from the stand EE orientation turned toward the target, rad.
+        max_angle_rad: f64,
+    },
+    /// The seed's loco-mani cycle: a target far away in any direction, reached by driving, then
+    /// moved far again, `targets` times, each held for `segment_s`.
+    LocoMani {
+        /// Range of the horizontal distance of each target from the previous one (the first:
+        /// from the base), m.
+        distance_m: [f64; 2],
+        /// Range of the height above the ground, m.
+        height_m: [f64; 2],
+        /// Largest rotation from the stand EE orientation turned toward the target, rad.
+        max_angle_rad: f64,
+        /// Number of targets.
+        targets: usize,
+        /// Time each target is held, s (`duration_s` must be `targets x segment_s`).
+        segment_s: f64,
+    },
+}
+
+/// The ground of a scenario; random terrain gets its seed from the trial.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TerrainSpec {
+    /// Flat ground at z = 0.
+    #[default]
+    Flat,
+    /// Rough height field (see `wqm_sim::Terrain::Rough`), new heights every trial.
+    Rough {
+        /// Peak height deviation, m.
+        amplitude_m: f64,
+        /// Grid spacing, m (default 0.1).
+        #[serde(default = "default_resolution")]
+        resolution_m: f64,
+    },
+}
+
+fn default_resolution() -> f64 {
+    0.1
+}
+
+/// Sensor noise on what the controllers measure (not on what the metrics see): uniform in
+/// `[-a, a]`, drawn anew each physics step, identical for every controller of a trial.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorNoise {
+    /// Joint positions, rad.
+    pub joint_pos_rad: f64,
+    /// Joint velocities, rad/s.
+    pub joint_vel_rad_s: f64,
+    /// Base linear velocity (base frame), m/s.
+    pub base_lin_vel_m_s: f64,
+    /// Base angular velocity (base frame), rad/s.
+    pub base_ang_vel_rad_s: f64,
+}
+
+impl SensorNoise {
+    /// Whether any amplitude is set.
+    pub fn is_active(&self) -> bool {
+        [self.joint_pos_rad, self.joint_vel_rad_s, self.base_lin_vel_m_s, self.base_ang_vel_rad_s].iter().any(|a| *a > 0.0)
+    }
+}
+
+/// Disturbances of a scenario, drawn per trial. Ranges are `[low, high]`, uniform.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Disturbances {
+    /// Pushes on the trunk per trial.
+    pub pushes: usize,
+    /// Range of the horizontal push force, N (direction uniform).
+    pub push_force_n: [f64; 2],
+    /// Duration of each push, s.
+    pub push_duration_s: f64,
+    /// Window in which pushes start, s.
+    pub push_window_s: [f64; 2],
+    /// Range of the payload at the EE, kg (attached from the start).
+    pub payload_kg: [f64; 2],
+    /// Range of the ground friction factor (`[1, 1]` or unset: unchanged).
+    pub friction_factor: Option<[f64; 2]>,
+    /// Sensor noise.
+    pub noise: SensorNoise,
 }
 
 /// The realised targets of one trial.
@@ -89,8 +189,10 @@ pub enum TrialTargets {
         /// Plane.
         plane: Plane,
         /// Orientation held.
-        rotation: nalgebra::Matrix3<f64>,
+        rotation: Matrix3<f64>,
     },
+    /// Poses that take over at their start times (the first at 0), s.
+    Sequence(Vec<(f64, SE3)>),
 }
 
 impl TrialTargets {
@@ -108,9 +210,84 @@ impl TrialTargets {
                 };
                 SE3::new(*rotation, centre + d)
             }
+            TrialTargets::Sequence(list) => list[self.segment(t_s)].1,
+        }
+    }
+
+    /// Index of the target active at `t_s` (0 unless the trial moves its target).
+    pub fn segment(&self, t_s: f64) -> usize {
+        match self {
+            TrialTargets::Sequence(list) => list.iter().rposition(|(start, _)| *start <= t_s).unwrap_or(0),
+            _ => 0,
         }
     }
 }
+
+/// Everything one trial needs, identical for every controller of the same (scenario, seed, trial).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trial {
+    /// Trial index.
+    pub trial: u64,
+    /// Base seed of the run.
+    pub seed: u64,
+    /// The targets.
+    pub targets: TrialTargets,
+    /// The ground.
+    pub terrain: Terrain,
+    /// Pushes on the trunk.
+    pub pushes: Vec<Push>,
+    /// Payload at the EE, kg.
+    pub payload_kg: f64,
+    /// Ground friction factor (1: the simulator's default).
+    pub friction_factor: f64,
+    /// Sensor noise and the seed of its draws.
+    pub noise: SensorNoise,
+    /// Seed of the sensor noise (ChaCha8).
+    pub noise_seed: u64,
+}
+
+/// Draws uniformly from `[lo, hi]`; always one draw, also for a degenerate range, so that the
+/// draws after it stay aligned whatever the ranges.
+fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    let u: f64 = rng.random_range(0.0..1.0);
+    r[0] + (r[1] - r[0]) * u
+}
+
+fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> Matrix3<f64> {
+    let axis = Vector3::new(rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0));
+    let angle = max_angle * rng.random_range(0.0..=1.0);
+    if axis.norm() > 1e-9 {
+        exp3(&(axis.normalize() * angle))
+    } else {
+        Matrix3::identity()
+    }
+}
+
+fn rot_z(yaw: f64) -> Matrix3<f64> {
+    exp3(&Vector3::new(0.0, 0.0, yaw))
+}
+
+/// Stance distances (horizontal, base to target) tried by the reachability check, m.
+const STANCE_DISTANCES_M: [f64; 6] = [0.2, 0.35, 0.5, 0.65, 0.8, 0.95];
+
+/// Whether the arm reaches `target` from the stand stance or from a stance on the line to it,
+/// facing it (the base at stand height and attitude, turned toward the target).
+fn reachable(ik: &ArmIk, seed_q: &[f64], stand_base: &SE3, target: &SE3) -> bool {
+    if ik.solve(&stand_base.inverse().compose(target), seed_q).is_ok() {
+        return true;
+    }
+    let d = target.translation - stand_base.translation;
+    let bearing = d.y.atan2(d.x);
+    let dir = Vector3::new(bearing.cos(), bearing.sin(), 0.0);
+    STANCE_DISTANCES_M.iter().any(|dist| {
+        let p = Vector3::new(target.translation.x, target.translation.y, stand_base.translation.z) - dir * *dist;
+        let base = SE3::new(rot_z(bearing) * stand_base.rotation, p);
+        ik.solve(&base.inverse().compose(target), seed_q).is_ok()
+    })
+}
+
+/// Draws of candidate targets before a realisation gives up.
+const MAX_DRAWS: usize = 200;
 
 impl Scenario {
     /// An embedded scenario by name, or a TOML file by path; errors name the valid choices.
@@ -129,45 +306,146 @@ impl Scenario {
         )
     }
 
+    /// The embedded TOML text of a built-in scenario.
+    pub fn builtin_text(name: &str) -> Option<&'static str> {
+        BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+    }
+
     /// A scenario from TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
         let s: Self = toml::from_str(text).with_context(|| format!("scenario {origin}"))?;
-        for (what, v) in [("duration_s", s.duration_s), ("eps_speed", s.eps_speed), ("hold_window_s", s.hold_window_s)] {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("scenario {origin}: {what} = {v}: expected a finite value > 0");
-            }
-        }
-        if s.hold_window_s > s.duration_s {
-            bail!("scenario {origin}: hold_window_s = {} exceeds duration_s = {}", s.hold_window_s, s.duration_s);
-        }
+        s.validate().with_context(|| format!("scenario {origin}"))?;
         Ok(s)
     }
 
-    /// The targets of trial `trial` for `base_seed`, around the EE pose `stand_ee` of the stand
-    /// configuration with base placement `world_from_base`.
-    pub fn realise(&self, robot: &Robot, world_from_base: &SE3, stand_ee: &SE3, base_seed: u64, trial: u64) -> Result<TrialTargets> {
-        let mut rng = ChaCha8Rng::seed_from_u64(base_seed);
-        rng.set_stream(trial);
+    fn validate(&self) -> Result<()> {
+        for (what, v) in [("duration_s", self.duration_s), ("eps_speed", self.eps_speed), ("hold_window_s", self.hold_window_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("{what} = {v}: expected a finite value > 0");
+            }
+        }
+        if self.hold_window_s > self.duration_s {
+            bail!("hold_window_s = {} exceeds duration_s = {}", self.hold_window_s, self.duration_s);
+        }
+        if self.trials == 0 {
+            bail!("trials = 0: expected at least 1");
+        }
+        let range = |what: &str, r: [f64; 2], min: f64| -> Result<()> {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[1] >= r[0]) {
+                bail!("{what} = {r:?}: expected [low, high] with {min} <= low <= high");
+            }
+            Ok(())
+        };
         match &self.targets {
             Targets::FixedPoints { box_m, max_angle_rad } => {
-                let ik = ArmIk::new(robot)?;
-                let seed_q: Vec<f64> = robot.ids.arm.iter().map(|_| 0.0).collect();
-                for _ in 0..200 {
+                if box_m.iter().any(|b| !(b.is_finite() && *b >= 0.0)) || !(*max_angle_rad >= 0.0) {
+                    bail!("targets: box_m and max_angle_rad must be finite and non-negative");
+                }
+            }
+            Targets::SpatialCircle { radius_m, period_s, .. } => {
+                if !(*radius_m > 0.0 && *period_s > 0.0) {
+                    bail!("targets: radius_m and period_s must be > 0");
+                }
+            }
+            Targets::RandomAround { distance_m, height_m, .. } => {
+                range("targets.distance_m", *distance_m, 0.0)?;
+                range("targets.height_m", *height_m, 0.0)?;
+            }
+            Targets::LocoMani { distance_m, height_m, targets, segment_s, .. } => {
+                range("targets.distance_m", *distance_m, 0.0)?;
+                range("targets.height_m", *height_m, 0.0)?;
+                if *targets == 0 || !(*segment_s > 0.0) {
+                    bail!("targets: targets must be >= 1 and segment_s > 0");
+                }
+                if (*targets as f64 * segment_s - self.duration_s).abs() > 1e-9 {
+                    bail!("duration_s = {} must equal targets x segment_s = {}", self.duration_s, *targets as f64 * segment_s);
+                }
+            }
+        }
+        if let TerrainSpec::Rough { amplitude_m, resolution_m } = &self.terrain {
+            if !(*amplitude_m >= 0.0 && *resolution_m > 0.0) {
+                bail!("terrain: amplitude_m must be >= 0 and resolution_m > 0");
+            }
+        }
+        let d = &self.disturbances;
+        if d.pushes > 0 {
+            range("disturbances.push_force_n", d.push_force_n, 0.0)?;
+            range("disturbances.push_window_s", d.push_window_s, 0.0)?;
+            if !(d.push_duration_s > 0.0) {
+                bail!("disturbances.push_duration_s must be > 0 when pushes > 0");
+            }
+        }
+        range("disturbances.payload_kg", d.payload_kg, 0.0)?;
+        if let Some(f) = d.friction_factor {
+            range("disturbances.friction_factor", f, 0.0)?;
+        }
+        let n = &d.noise;
+        if [n.joint_pos_rad, n.joint_vel_rad_s, n.base_lin_vel_m_s, n.base_ang_vel_rad_s].iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+            bail!("disturbances.noise: amplitudes must be finite and non-negative");
+        }
+        Ok(())
+    }
+
+    /// Trial `trial` for `base_seed`, around the EE pose `stand_ee` of the stand configuration
+    /// with base placement `world_from_base`. Draws come in a fixed order (targets, terrain,
+    /// disturbances), so adding a disturbance never changes the targets.
+    pub fn realise(&self, robot: &Robot, world_from_base: &SE3, stand_ee: &SE3, base_seed: u64, trial: u64) -> Result<Trial> {
+        let mut rng = ChaCha8Rng::seed_from_u64(base_seed);
+        rng.set_stream(trial);
+        let targets = self.realise_targets(&mut rng, robot, world_from_base, stand_ee)?;
+        let terrain_seed: u64 = rng.random();
+        let terrain = match &self.terrain {
+            TerrainSpec::Flat => Terrain::Flat,
+            TerrainSpec::Rough { amplitude_m, resolution_m } => {
+                Terrain::Rough { amplitude_m: *amplitude_m, seed: terrain_seed, size_m: 20.0, resolution_m: *resolution_m }
+            }
+        };
+        let d = &self.disturbances;
+        let mut pushes = Vec::with_capacity(d.pushes);
+        for _ in 0..d.pushes {
+            let force = uniform(&mut rng, d.push_force_n);
+            let heading = rng.random_range(0.0..std::f64::consts::TAU);
+            let start = uniform(&mut rng, d.push_window_s);
+            pushes.push(Push {
+                start_s: start,
+                duration_s: d.push_duration_s,
+                force_n: [force * heading.cos(), force * heading.sin(), 0.0],
+                torque_nm: [0.0; 3],
+            });
+        }
+        let payload_kg = uniform(&mut rng, d.payload_kg);
+        let friction_factor = uniform(&mut rng, d.friction_factor.unwrap_or([1.0, 1.0]));
+        let noise_seed: u64 = rng.random();
+        Ok(Trial { trial, seed: base_seed, targets, terrain, pushes, payload_kg, friction_factor, noise: d.noise.clone(), noise_seed })
+    }
+
+    fn realise_targets(&self, rng: &mut ChaCha8Rng, robot: &Robot, world_from_base: &SE3, stand_ee: &SE3) -> Result<TrialTargets> {
+        let ik = ArmIk::new(robot)?;
+        let seed_q: Vec<f64> = robot.ids.arm.iter().map(|_| 0.0).collect();
+        // The stand EE orientation turned about z by `yaw`: "looking" toward a bearing.
+        let around = |rng: &mut ChaCha8Rng, from: Vector3<f64>, distance_m: [f64; 2], height_m: [f64; 2], max_angle: f64| {
+            let bearing = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let dist = uniform(rng, distance_m);
+            let z = uniform(rng, height_m);
+            let rot = random_rotation(rng, max_angle) * rot_z(bearing) * stand_ee.rotation;
+            SE3::new(rot, Vector3::new(from.x + dist * bearing.cos(), from.y + dist * bearing.sin(), z))
+        };
+        match &self.targets {
+            Targets::FixedPoints { box_m, max_angle_rad } => {
+                for _ in 0..MAX_DRAWS {
                     let offset = Vector3::new(
                         rng.random_range(-box_m[0]..=box_m[0]),
                         rng.random_range(-box_m[1]..=box_m[1]),
                         rng.random_range(-box_m[2]..=box_m[2]),
                     );
-                    let axis = Vector3::new(rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0));
-                    let angle = rng.random_range(0.0..=*max_angle_rad);
-                    let rot = if axis.norm() > 1e-9 { exp3(&(axis.normalize() * angle)) } else { nalgebra::Matrix3::identity() };
+                    let rot = random_rotation(rng, *max_angle_rad);
                     let target = SE3::new(rot * stand_ee.rotation, stand_ee.translation + offset);
                     // Reachable from the stand stance: the arm alone places the EE there.
                     if ik.solve(&world_from_base.inverse().compose(&target), &seed_q).is_ok() {
                         return Ok(TrialTargets::Fixed(target));
                     }
                 }
-                bail!("scenario {}: no reachable target found in 200 draws (box too large?)", self.name)
+                bail!("scenario {}: no reachable target found in {MAX_DRAWS} draws (box too large?)", self.name)
             }
             Targets::SpatialCircle { radius_m, period_s, centre_offset_m, plane } => Ok(TrialTargets::Circle {
                 centre: stand_ee.translation + Vector3::from(*centre_offset_m),
@@ -177,6 +455,30 @@ impl Scenario {
                 plane: *plane,
                 rotation: stand_ee.rotation,
             }),
+            Targets::RandomAround { distance_m, height_m, max_angle_rad } => {
+                for _ in 0..MAX_DRAWS {
+                    let target = around(rng, world_from_base.translation, *distance_m, *height_m, *max_angle_rad);
+                    if reachable(&ik, &seed_q, world_from_base, &target) {
+                        return Ok(TrialTargets::Fixed(target));
+                    }
+                }
+                bail!("scenario {}: no reachable target found in {MAX_DRAWS} draws (ranges too wide?)", self.name)
+            }
+            Targets::LocoMani { distance_m, height_m, max_angle_rad, targets, segment_s } => {
+                let mut list = Vec::with_capacity(*targets);
+                let mut from = world_from_base.translation;
+                for k in 0..*targets {
+                    let target = (0..MAX_DRAWS)
+                        .map(|_| around(rng, from, *distance_m, *height_m, *max_angle_rad))
+                        .find(|t| reachable(&ik, &seed_q, world_from_base, t));
+                    let Some(target) = target else {
+                        bail!("scenario {}: no reachable target found in {MAX_DRAWS} draws (ranges too wide?)", self.name)
+                    };
+                    from = target.translation;
+                    list.push((k as f64 * segment_s, target));
+                }
+                Ok(TrialTargets::Sequence(list))
+            }
         }
     }
 }
@@ -220,8 +522,8 @@ mod tests {
         let b = s.realise(&robot, &base, &ee, 7, 3).unwrap();
         let c = s.realise(&robot, &base, &ee, 7, 4).unwrap();
         assert_eq!(a, b);
-        assert_ne!(a, c);
-        let TrialTargets::Fixed(t) = a else { panic!("fixed") };
+        assert_ne!(a.targets, c.targets);
+        let TrialTargets::Fixed(t) = a.targets else { panic!("fixed") };
         let d = t.translation - ee.translation;
         assert!(d.x.abs() <= 0.15 && d.y.abs() <= 0.15 && d.z.abs() <= 0.1);
     }
@@ -234,7 +536,7 @@ mod tests {
             period_s: 5.0,
             phase_rad: 0.0,
             plane: Plane::Yz,
-            rotation: nalgebra::Matrix3::identity(),
+            rotation: Matrix3::identity(),
         };
         assert!((c.at(0.0).translation - Vector3::new(1.0, 0.15, 0.5)).norm() < 1e-12);
         assert!((c.at(1.25).translation - Vector3::new(1.0, 0.0, 0.65)).norm() < 1e-12);

@@ -20,6 +20,24 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Put controllers through the same scenario trials in the shared simulator and report the
+    /// seed's metrics. Without arguments: a short embedded comparison (a few fixed points, every
+    /// bundled controller) that prints the summary table.
+    Compare(CompareCli),
+    /// Join the output directories of `wqm compare --shard K/N` runs into one.
+    Merge {
+        /// The shard directories (any order).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Directory to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The scenario library.
+    Scenarios {
+        #[command(subcommand)]
+        command: ScenarioCommand,
+    },
     /// The robot description and its kinematics and dynamics.
     Model {
         #[command(subcommand)]
@@ -34,6 +52,54 @@ enum Command {
     Sim {
         #[command(subcommand)]
         command: SimCommand,
+    },
+}
+
+#[derive(clap::Args)]
+struct CompareCli {
+    /// Built-in scenario name or a scenario TOML file (default: fixed_points with a few trials).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Comma-separated: hqp, wqp, policy:FILE.onnx[+ENCODER.onnx][@DEPLOY.toml].
+    #[arg(long, default_value = "hqp,wqp")]
+    controllers: String,
+    /// Trials (default: the scenario's own number; 4 for the embedded default comparison).
+    #[arg(long)]
+    trials: Option<usize>,
+    /// Base seed; trial k draws from ChaCha8(seed) on stream k.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (results do not depend on it; default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run the K-th of N contiguous trial ranges (join them with `wqm merge`).
+    #[arg(long, default_value = "1/1")]
+    shard: String,
+    /// Output directory.
+    #[arg(long, default_value = "compare-out")]
+    out: PathBuf,
+    /// Physics steps (2 ms) per steps.csv row and metrics sample.
+    #[arg(long, default_value_t = 10)]
+    log_every: usize,
+    /// Do not write steps.csv.
+    #[arg(long)]
+    no_steps: bool,
+    /// Leave wall-clock columns empty, so that repeated runs write identical bytes.
+    #[arg(long)]
+    no_timing: bool,
+    /// Whole-body controller settings (TOML; default: the documented defaults).
+    #[arg(long)]
+    wbc_settings: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum ScenarioCommand {
+    /// Name, default trials, duration and description of every built-in scenario.
+    List,
+    /// The TOML of a built-in scenario (or of a file, resolved with its defaults).
+    Show {
+        /// Name or TOML file.
+        name: String,
     },
 }
 
@@ -134,6 +200,61 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Compare(c) => {
+            use wqm_compare::{compare_cmd, runner, scenario::Scenario};
+            let robot = wqm_models::Robot::wqm()?;
+            let default_run = c.scenario.is_none();
+            let scenario = Scenario::load(c.scenario.as_deref().unwrap_or("fixed_points"))?;
+            let trials = c.trials.unwrap_or(if default_run { compare_cmd::DEFAULT_TRIALS } else { scenario.trials });
+            let mut options = runner::RunOptions { log_every: c.log_every, steps: !c.no_steps, timing: !c.no_timing, ..Default::default() };
+            if let Some(path) = &c.wbc_settings {
+                options.wbc = wqm_wbc::WbcSettings::from_toml_file(path)?;
+            }
+            let jobs = c.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let args = compare_cmd::CompareArgs {
+                scenario,
+                controllers: runner::ControllerSpec::parse_list(&c.controllers)?,
+                trials,
+                seed: c.seed,
+                jobs,
+                shard: compare_cmd::Shard::parse(&c.shard)?,
+                options,
+                out: c.out.clone(),
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            };
+            let r = compare_cmd::compare(&robot, &args)?;
+            print!("{}", r.summary_md);
+            eprintln!(
+                "{} trials x {} controllers in {:.1} s wall ({} threads); summed over jobs: simulator {:.1} s, controllers {:.1} s; files in {}",
+                args.shard.range(trials).len(),
+                args.controllers.len(),
+                r.wall_s,
+                jobs,
+                r.sim_s,
+                r.ctrl_s,
+                c.out.display()
+            );
+        }
+        Command::Merge { dirs, out } => {
+            let md = wqm_compare::compare_cmd::merge(&dirs, &out)?;
+            print!("{md}");
+        }
+        Command::Scenarios { command: ScenarioCommand::List } => {
+            println!("{:<16} {:>7} {:>10}  description", "name", "trials", "duration");
+            for (name, _) in wqm_compare::scenario::BUILTIN {
+                let s = wqm_compare::scenario::Scenario::load(name)?;
+                println!("{:<16} {:>7} {:>8.1} s  {}", s.name, s.trials, s.duration_s, s.description);
+            }
+        }
+        Command::Scenarios { command: ScenarioCommand::Show { name } } => {
+            match wqm_compare::scenario::Scenario::builtin_text(&name) {
+                Some(text) => print!("{text}"),
+                None => {
+                    let s = wqm_compare::scenario::Scenario::load(&name)?;
+                    print!("{}", toml::to_string(&s)?);
+                }
+            }
+        }
         Command::Policy { command: PolicyCommand::Eval { file, inputs, out } } => {
             let mut net = wqm_policy::Network::load(&file)?;
             let mut given = Vec::new();
