@@ -288,8 +288,7 @@ pub fn summary_md(scenario: &str, s: &[(String, String, Summary)]) -> String {
     out.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for (c, _, m) in s {
         let qp = match (m.qp_solve_mean_us, m.qp_solve_max_us) {
-            (Some(a), Some(b)) if !a.is_nan() => format!("{a:.0} / {b:.0}"),
-            (Some(_), _) => "(timing off)".to_string(),
+            (Some(a), Some(b)) => format!("{a:.0} / {b:.0}"),
             _ => "-".to_string(),
         };
         let _ = writeln!(

@@ -502,8 +502,8 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
     }
     out.summary = metrics.finish();
     if !opts.timing {
-        out.summary.qp_solve_mean_us = out.summary.qp_solve_mean_us.map(|_| f64::NAN);
-        out.summary.qp_solve_max_us = out.summary.qp_solve_max_us.map(|_| f64::NAN);
+        out.summary.qp_solve_mean_us = None;
+        out.summary.qp_solve_max_us = None;
     }
     Ok(out)
 }

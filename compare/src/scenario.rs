@@ -542,4 +542,81 @@ mod tests {
         assert!((c.at(1.25).translation - Vector3::new(1.0, 0.0, 0.65)).norm() < 1e-12);
         assert!((c.at(5.0).translation - c.at(0.0).translation).norm() < 1e-12);
     }
+
+    fn stand() -> (Robot, SE3, SE3) {
+        let robot = Robot::wqm().unwrap();
+        let q = robot.pose_q("stand").unwrap();
+        let mut data = wqm_models::Data::new(&robot.model);
+        wqm_models::forward_kinematics(&robot.model, &mut data, &q).unwrap();
+        wqm_models::update_frame_placements(&robot.model, &mut data);
+        let (base, ee) = (data.o_m_f[robot.ids.base_frame], data.o_m_f[robot.ids.ee_frame]);
+        (robot, base, ee)
+    }
+
+    #[test]
+    fn random_around_targets_lie_in_their_ranges_all_around_the_robot() {
+        let (robot, base, ee) = stand();
+        let s = Scenario::load("random_around").unwrap();
+        let mut behind = 0;
+        for trial in 0..40 {
+            let TrialTargets::Fixed(t) = s.realise(&robot, &base, &ee, 3, trial).unwrap().targets else { panic!("fixed") };
+            let d = t.translation - base.translation;
+            let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+            assert!((0.3..=1.5).contains(&horizontal) && (0.2..=0.9).contains(&t.translation.z), "{:?}", t.translation);
+            behind += usize::from(d.x < 0.0);
+        }
+        assert!(behind > 5, "targets behind the robot too ({behind} of 40)");
+    }
+
+    #[test]
+    fn loco_mani_moves_its_target_far_at_each_segment() {
+        let (robot, base, ee) = stand();
+        let s = Scenario::load("loco_mani").unwrap();
+        let trial = s.realise(&robot, &base, &ee, 0, 5).unwrap();
+        let TrialTargets::Sequence(list) = &trial.targets else { panic!("sequence") };
+        assert_eq!(list.len(), 2);
+        assert_eq!((list[0].0, list[1].0), (0.0, 15.0));
+        let mut from = base.translation;
+        for (_, t) in list {
+            let d = t.translation - from;
+            let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+            assert!((2.0..=5.0).contains(&horizontal), "{horizontal}");
+            from = t.translation;
+        }
+        assert_eq!(trial.targets.segment(14.99), 0);
+        assert_eq!(trial.targets.segment(15.0), 1);
+        assert_eq!(trial.targets.at(20.0), list[1].1);
+    }
+
+    #[test]
+    fn terrain_and_disturbances_are_drawn_per_trial_after_the_targets() {
+        let (robot, base, ee) = stand();
+        let rough = Scenario::load("rough_terrain").unwrap();
+        let plain = Scenario::load("random_around").unwrap();
+        let (a, b) = (rough.realise(&robot, &base, &ee, 1, 0).unwrap(), rough.realise(&robot, &base, &ee, 1, 1).unwrap());
+        assert!(matches!(a.terrain, Terrain::Rough { amplitude_m, .. } if amplitude_m == 0.03));
+        assert_ne!(a.terrain, b.terrain, "each trial has its own heights");
+        // Same draws for the targets: the terrain does not change them.
+        assert_eq!(a.targets, plain.realise(&robot, &base, &ee, 1, 0).unwrap().targets);
+
+        let d = Scenario::load("disturbed").unwrap();
+        let f = Scenario::load("fixed_points").unwrap();
+        let t = d.realise(&robot, &base, &ee, 2, 4).unwrap();
+        assert_eq!(t, d.realise(&robot, &base, &ee, 2, 4).unwrap());
+        assert_eq!(t.targets, f.realise(&robot, &base, &ee, 2, 4).unwrap().targets);
+        assert_eq!(t.pushes.len(), 2);
+        for p in &t.pushes {
+            let force = (p.force_n[0].powi(2) + p.force_n[1].powi(2)).sqrt();
+            assert!((30.0..=80.0).contains(&force) && (2.0..=6.0).contains(&p.start_s) && p.force_n[2] == 0.0);
+        }
+        assert!((0.0..=1.0).contains(&t.payload_kg) && (0.6..=1.0).contains(&t.friction_factor));
+        assert!(t.noise.is_active());
+    }
+
+    #[test]
+    fn a_loco_mani_duration_must_match_its_segments() {
+        let text = include_str!("../scenarios/loco_mani.toml").replace("duration_s = 30.0", "duration_s = 20.0");
+        let err = format!("{:#}", Scenario::from_toml(&text, "mine.toml").unwrap_err());
+        assert!(err.contains("targets x segment_s"), "{err}");
+    }
 }
