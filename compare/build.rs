@@ -15,7 +15,8 @@ fn main() {
     };
     let revision = match git(&["rev-parse", "HEAD"]) {
         Some(rev) => {
-            let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
             if dirty {
                 format!("{rev}-dirty")
             } else {
@@ -26,7 +27,14 @@ fn main() {
     };
     println!("cargo:rustc-env=WQM_GIT_REVISION={revision}");
     let lock = std::fs::read_to_string(root.join("Cargo.lock")).unwrap_or_default();
-    let wanted = ["clarabel", "rapier3d-f64", "tract-onnx", "nalgebra", "urdf-rs", "k"];
+    let wanted = [
+        "clarabel",
+        "rapier3d-f64",
+        "tract-onnx",
+        "nalgebra",
+        "urdf-rs",
+        "k",
+    ];
     let mut found = Vec::new();
     let mut name = None;
     for line in lock.lines() {
@@ -44,7 +52,10 @@ fn main() {
     let mut joined: Vec<String> = Vec::new();
     for kv in found {
         let (n, v) = kv.split_once('=').unwrap_or((&kv, ""));
-        match joined.last_mut().filter(|last| last.split_once('=').is_some_and(|(ln, _)| ln == n)) {
+        match joined
+            .last_mut()
+            .filter(|last| last.split_once('=').is_some_and(|(ln, _)| ln == n))
+        {
             Some(last) => {
                 last.push('+');
                 last.push_str(v);

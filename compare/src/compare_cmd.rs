@@ -16,7 +16,10 @@ use serde::{Deserialize, Serialize};
 use wqm_models::Robot;
 
 use crate::output::{read_trials, summaries, summary_csv, summary_md, trials_csv, TrialRow};
-use crate::runner::{run_trial, stand_placements, ControllerSpec, RunOptions, TrialOutput, STEP_COLUMNS};
+use crate::plots::{self, ErrorCurves};
+use crate::runner::{
+    run_trial, stand_placements, ControllerSpec, RunOptions, TrialOutput, STEP_COLUMNS,
+};
 use crate::scenario::Scenario;
 
 /// Trials of the embedded default comparison (`wqm compare` without `--scenario`).
@@ -37,9 +40,16 @@ pub struct Shard {
 impl Shard {
     /// Parses `K/N`.
     pub fn parse(s: &str) -> Result<Self> {
-        let parsed = s.split_once('/').and_then(|(k, n)| Some((k.trim().parse::<usize>().ok()?, n.trim().parse::<usize>().ok()?)));
+        let parsed = s.split_once('/').and_then(|(k, n)| {
+            Some((
+                k.trim().parse::<usize>().ok()?,
+                n.trim().parse::<usize>().ok()?,
+            ))
+        });
         match parsed {
-            Some((index, count)) if count >= 1 && (1..=count).contains(&index) => Ok(Self { index, count }),
+            Some((index, count)) if count >= 1 && (1..=count).contains(&index) => {
+                Ok(Self { index, count })
+            }
             _ => bail!("--shard '{s}': expected K/N with 1 <= K <= N, e.g. 2/4"),
         }
     }
@@ -161,28 +171,40 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
     }
     // Every controller is built once up front, so a bad file fails before any trial runs.
     for c in &args.controllers {
-        c.build(robot, &args.options.wbc).with_context(|| format!("controller {}", c.name()))?;
+        c.build(robot, &args.options.wbc)
+            .with_context(|| format!("controller {}", c.name()))?;
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let range = args.shard.range(args.trials);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(args.jobs.max(1)).build().context("thread pool")?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.max(1))
+        .build()
+        .context("thread pool")?;
     let (world_from_base, stand_ee, _) = stand_placements(robot)?;
     let trials = pool.install(|| {
         range
             .clone()
             .into_par_iter()
-            .map(|t| args.scenario.realise(robot, &world_from_base, &stand_ee, args.seed, t as u64))
+            .map(|t| {
+                args.scenario
+                    .realise(robot, &world_from_base, &stand_ee, args.seed, t as u64)
+            })
             .collect::<Result<Vec<_>>>()
     })?;
-    let jobs: Vec<(usize, usize)> = (0..trials.len()).flat_map(|t| (0..args.controllers.len()).map(move |c| (t, c))).collect();
+    let jobs: Vec<(usize, usize)> = (0..trials.len())
+        .flat_map(|t| (0..args.controllers.len()).map(move |c| (t, c)))
+        .collect();
     let bar = if args.progress {
         indicatif::ProgressBar::new(jobs.len() as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} trials x controllers, eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} trials x controllers, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut steps = if args.options.steps {
         let mut w = create(&args.out, "steps.csv")?;
@@ -192,13 +214,20 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         None
     };
     let mut rows = Vec::with_capacity(jobs.len());
+    let mut curves = ErrorCurves::default();
     let (mut sim_s, mut ctrl_s) = (0.0, 0.0);
     for chunk in jobs.chunks(CHUNK_PER_THREAD * args.jobs.max(1)) {
         let outputs: Vec<TrialOutput> = pool.install(|| {
             chunk
                 .par_iter()
                 .map(|&(t, c)| {
-                    let o = run_trial(robot, &args.scenario, &trials[t], &args.controllers[c], &args.options);
+                    let o = run_trial(
+                        robot,
+                        &args.scenario,
+                        &trials[t],
+                        &args.controllers[c],
+                        &args.options,
+                    );
                     bar.inc(1);
                     o
                 })
@@ -208,9 +237,16 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
             if let Some(w) = steps.as_mut() {
                 w.write_all(o.steps_csv.as_bytes())?;
             }
+            if o.summary.success {
+                curves.add(&o.controller, &o.series);
+            }
             sim_s += o.sim_wall_s;
             ctrl_s += o.ctrl_wall_s;
-            rows.push(TrialRow::from_output(&o, &args.scenario.name, args.options.timing));
+            rows.push(TrialRow::from_output(
+                &o,
+                &args.scenario.name,
+                args.options.timing,
+            ));
         }
     }
     bar.finish_and_clear();
@@ -223,7 +259,11 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         git_revision: env!("WQM_GIT_REVISION").to_string(),
         crates: crate_versions(),
         scenario: args.scenario.clone(),
-        controllers: args.controllers.iter().map(|c| (c.name().to_string(), c.spec_string())).collect(),
+        controllers: args
+            .controllers
+            .iter()
+            .map(|c| (c.name().to_string(), c.spec_string()))
+            .collect(),
         seed: args.seed,
         trials: args.trials,
         shard: args.shard,
@@ -238,25 +278,54 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         wall_s: args.options.timing.then_some(wall_s),
         merged_from: vec![],
     };
-    let md = write_tables(&args.out, &args.scenario.name, &rows, &manifest)?;
-    Ok(CompareResult { rows, summary_md: md, wall_s, sim_s, ctrl_s })
+    let md = write_tables(
+        &args.out,
+        &args.scenario.name,
+        &rows,
+        &manifest,
+        Some(&curves),
+    )?;
+    Ok(CompareResult {
+        rows,
+        summary_md: md,
+        wall_s,
+        sim_s,
+        ctrl_s,
+    })
 }
 
-/// Writes `trials.csv`, `summary.csv`, `summary.md` and `manifest.json`; returns `summary.md`.
-fn write_tables(dir: &Path, scenario: &str, rows: &[TrialRow], manifest: &Manifest) -> Result<String> {
+/// Writes `trials.csv`, `summary.csv`, `summary.md`, `manifest.json` and the plots (the error
+/// curves only when given); returns `summary.md`.
+fn write_tables(
+    dir: &Path,
+    scenario: &str,
+    rows: &[TrialRow],
+    manifest: &Manifest,
+    curves: Option<&ErrorCurves>,
+) -> Result<String> {
     write_file(dir, "trials.csv", &trials_csv(rows))?;
     let s = summaries(rows);
+    plots::summary_svg(&dir.join("summary.svg"), scenario, &s)?;
+    if let Some(c) = curves {
+        plots::ee_error_svg(&dir.join("ee_error.svg"), scenario, c)?;
+    }
     write_file(dir, "summary.csv", &summary_csv(&s))?;
     let md = summary_md(scenario, &s);
     write_file(dir, "summary.md", &md)?;
-    write_file(dir, "manifest.json", &(serde_json::to_string_pretty(manifest)? + "\n"))?;
+    write_file(
+        dir,
+        "manifest.json",
+        &(serde_json::to_string_pretty(manifest)? + "\n"),
+    )?;
     Ok(md)
 }
 
 fn read_manifest(dir: &Path) -> Result<Manifest> {
     let path = dir.join("manifest.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not a wqm compare manifest", path.display()))
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a wqm compare manifest", path.display()))
 }
 
 /// Joins the output directories of the shards of one run into `out`; returns `summary.md`.
@@ -264,7 +333,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
     if dirs.is_empty() {
         bail!("wqm merge: give the shard directories to join");
     }
-    let mut parts = dirs.iter().map(|d| Ok((d.clone(), read_manifest(d)?))).collect::<Result<Vec<_>>>()?;
+    let mut parts = dirs
+        .iter()
+        .map(|d| Ok((d.clone(), read_manifest(d)?)))
+        .collect::<Result<Vec<_>>>()?;
     parts.sort_by_key(|(_, m)| m.trial_range.0);
     let first = parts[0].1.clone();
     let mut next = 0;
@@ -287,26 +359,42 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
             );
         }
         if m.trial_range.0 != next {
-            bail!("{}: trials start at {}, expected {next} (a shard is missing or given twice)", dir.display(), m.trial_range.0);
+            bail!(
+                "{}: trials start at {}, expected {next} (a shard is missing or given twice)",
+                dir.display(),
+                m.trial_range.0
+            );
         }
         next = m.trial_range.1;
     }
     if next != first.trials {
-        bail!("the shards cover trials 0..{next} of {}: a shard is missing", first.trials);
+        bail!(
+            "the shards cover trials 0..{next} of {}: a shard is missing",
+            first.trials
+        );
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut rows = Vec::new();
     for (dir, _) in &parts {
         let path = dir.join("trials.csv");
-        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
         rows.extend(read_trials(&text, &path.display().to_string())?);
     }
+    let mut curves = None;
     if first.steps {
         let mut w = create(out, "steps.csv")?;
+        let ok: Vec<(String, u64)> = rows
+            .iter()
+            .filter(|r| r.summary.success)
+            .map(|r| (r.controller.clone(), r.trial))
+            .collect();
+        let mut c = ErrorCurves::default();
         writeln!(w, "{}", STEP_COLUMNS.join(","))?;
         for (dir, _) in &parts {
             let path = dir.join("steps.csv");
-            let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
             let mut lines = text.split_inclusive('\n');
             if lines.next().map(str::trim_end) != Some(STEP_COLUMNS.join(",").as_str()) {
                 bail!("{}: header is not the steps.csv header", path.display());
@@ -314,8 +402,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
             for l in lines {
                 w.write_all(l.as_bytes())?;
             }
+            // Shards hold distinct trials in order: the sums add up as in the unsharded run.
+            c.add_steps_csv(&text, &ok)
+                .with_context(|| format!("{}", path.display()))?;
         }
         w.flush()?;
+        curves = Some(c);
     }
     let manifest = Manifest {
         shard: Shard { index: 1, count: 1 },
@@ -324,5 +416,5 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
         merged_from: parts.iter().map(|(d, _)| d.display().to_string()).collect(),
         ..first.clone()
     };
-    write_tables(out, &first.scenario.name, &rows, &manifest)
+    write_tables(out, &first.scenario.name, &rows, &manifest, curves.as_ref())
 }

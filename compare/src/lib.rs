@@ -14,9 +14,10 @@
 
 pub mod compare_cmd;
 pub mod metrics;
-pub mod output;
-pub mod runner;
 pub mod model_cmd;
+pub mod output;
+pub mod plots;
 pub mod policy_cmd;
+pub mod runner;
 pub mod scenario;
 pub mod sim_cmd;

@@ -203,11 +203,21 @@ impl TrialMetrics {
     /// Adds one control step.
     pub fn push(&mut self, s: &StepSample<'_>) {
         self.steps += 1;
-        self.power_sum += s.tau_nm.iter().zip(s.qdot).map(|(t, w)| (t * w).abs()).sum::<f64>();
+        self.power_sum += s
+            .tau_nm
+            .iter()
+            .zip(s.qdot)
+            .map(|(t, w)| (t * w).abs())
+            .sum::<f64>();
         if let Some((t0, last)) = &self.last_qdot {
             let dt = s.t_s - t0;
             if dt > 0.0 && !last.is_empty() {
-                let mean = last.iter().zip(s.qdot).map(|(a, b)| ((b - a) / dt).abs()).sum::<f64>() / last.len() as f64;
+                let mean = last
+                    .iter()
+                    .zip(s.qdot)
+                    .map(|(a, b)| ((b - a) / dt).abs())
+                    .sum::<f64>()
+                    / last.len() as f64;
                 self.acc_sum += mean;
                 self.acc_steps += 1;
             }
@@ -220,9 +230,17 @@ impl TrialMetrics {
             }
             None => self.last_qdot = Some((s.t_s, s.qdot.to_vec())),
         }
-        self.dev_sum += s.wheel_xy_base.iter().zip(&self.nominal_xy).map(|(p, n)| (p - n).norm()).sum::<f64>();
+        self.dev_sum += s
+            .wheel_xy_base
+            .iter()
+            .zip(&self.nominal_xy)
+            .map(|(p, n)| (p - n).norm())
+            .sum::<f64>();
         let e = PoseError::between(&s.world_from_target, &s.world_from_ee);
-        if !self.segment_reached && e.position_m < REACHED_POSITION_M && e.angle_rad < REACHED_ANGLE_RAD {
+        if !self.segment_reached
+            && e.position_m < REACHED_POSITION_M
+            && e.angle_rad < REACHED_ANGLE_RAD
+        {
             self.segment_reached = true;
             self.time_to_reach = self.time_to_reach.max(s.t_s - self.segment_start_s);
         }
@@ -257,7 +275,8 @@ impl TrialMetrics {
             avg_power_w: mean(self.power_sum, self.steps),
             avg_joint_acc_rad_s2: mean(self.acc_sum, self.acc_steps),
             nominal_dev_m: mean(self.dev_sum, self.steps),
-            qp_solve_mean_us: (self.solve_n > 0).then(|| 1e6 * self.solve_sum / self.solve_n as f64),
+            qp_solve_mean_us: (self.solve_n > 0)
+                .then(|| 1e6 * self.solve_sum / self.solve_n as f64),
             qp_solve_max_us: (self.solve_n > 0).then_some(1e6 * self.solve_max),
             fallback_steps: self.fallbacks,
             control_steps: self.controls,
@@ -307,7 +326,13 @@ pub struct Summary {
 pub fn summarize(trials: &[TrialSummary]) -> Summary {
     let ok: Vec<&TrialSummary> = trials.iter().filter(|t| t.success).collect();
     let n = ok.len();
-    let mean = |f: &dyn Fn(&TrialSummary) -> f64| if n > 0 { ok.iter().map(|t| f(t)).sum::<f64>() / n as f64 } else { f64::NAN };
+    let mean = |f: &dyn Fn(&TrialSummary) -> f64| {
+        if n > 0 {
+            ok.iter().map(|t| f(t)).sum::<f64>() / n as f64
+        } else {
+            f64::NAN
+        }
+    };
     let std = |f: &dyn Fn(&TrialSummary) -> f64| {
         if n == 0 {
             return f64::NAN;
@@ -317,8 +342,16 @@ pub fn summarize(trials: &[TrialSummary]) -> Summary {
     };
     Summary {
         trials: trials.len(),
-        success_rate: if trials.is_empty() { f64::NAN } else { n as f64 / trials.len() as f64 },
-        reached_rate: if n > 0 { ok.iter().filter(|t| t.reached).count() as f64 / n as f64 } else { f64::NAN },
+        success_rate: if trials.is_empty() {
+            f64::NAN
+        } else {
+            n as f64 / trials.len() as f64
+        },
+        reached_rate: if n > 0 {
+            ok.iter().filter(|t| t.reached).count() as f64 / n as f64
+        } else {
+            f64::NAN
+        },
         ee_pos_err_m: mean(&|t| t.ee_pos_err_m),
         ee_rot_err_rad: mean(&|t| t.ee_rot_err_rad),
         ee_rot_err_frob: mean(&|t| t.ee_rot_err_frob),
@@ -330,17 +363,27 @@ pub fn summarize(trials: &[TrialSummary]) -> Summary {
         ee_rot_err_std_rad: std(&|t| t.ee_rot_err_rad),
         time_to_reach_s: {
             let r: Vec<f64> = ok.iter().filter_map(|t| t.time_to_reach_s).collect();
-            if r.is_empty() { f64::NAN } else { r.iter().sum::<f64>() / r.len() as f64 }
+            if r.is_empty() {
+                f64::NAN
+            } else {
+                r.iter().sum::<f64>() / r.len() as f64
+            }
         },
         qp_solve_mean_us: {
             // Weighted by calls: the mean over every call, not the mean of trial means.
             let (sum, n) = trials
                 .iter()
-                .filter_map(|t| t.qp_solve_mean_us.map(|m| (m * t.control_steps as f64, t.control_steps)))
+                .filter_map(|t| {
+                    t.qp_solve_mean_us
+                        .map(|m| (m * t.control_steps as f64, t.control_steps))
+                })
                 .fold((0.0, 0usize), |a, b| (a.0 + b.0, a.1 + b.1));
             (n > 0).then(|| sum / n as f64)
         },
-        qp_solve_max_us: trials.iter().filter_map(|t| t.qp_solve_max_us).reduce(f64::max),
+        qp_solve_max_us: trials
+            .iter()
+            .filter_map(|t| t.qp_solve_max_us)
+            .reduce(f64::max),
         fallback_steps: trials.iter().map(|t| t.fallback_steps).sum(),
     }
 }
@@ -352,7 +395,10 @@ mod tests {
     use wqm_models::spatial::exp3;
 
     fn pose(x: f64, angle_z: f64) -> SE3 {
-        SE3::new(exp3(&Vector3::new(0.0, 0.0, angle_z)), Vector3::new(x, 0.0, 0.0))
+        SE3::new(
+            exp3(&Vector3::new(0.0, 0.0, angle_z)),
+            Vector3::new(x, 0.0, 0.0),
+        )
     }
 
     #[test]

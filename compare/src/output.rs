@@ -132,10 +132,21 @@ impl TrialRow {
             self.seed,
             u8::from(s.success),
             u8::from(s.reached),
-            s.failure_reason.as_deref().map(clean_cell).unwrap_or_default(),
+            s.failure_reason
+                .as_deref()
+                .map(clean_cell)
+                .unwrap_or_default(),
             opt(self.failure_t_s)
         );
-        for x in [s.ee_pos_err_m, s.ee_rot_err_rad, s.ee_rot_err_frob, s.se3_dist, s.avg_power_w, s.avg_joint_acc_rad_s2, s.nominal_dev_m] {
+        for x in [
+            s.ee_pos_err_m,
+            s.ee_rot_err_rad,
+            s.ee_rot_err_frob,
+            s.se3_dist,
+            s.avg_power_w,
+            s.avg_joint_acc_rad_s2,
+            s.nominal_dev_m,
+        ] {
             let _ = write!(r, ",{}", num(x));
         }
         let _ = write!(
@@ -159,7 +170,12 @@ impl TrialRow {
     pub fn parse(line: &str, at: &str) -> Result<Self> {
         let cells: Vec<&str> = line.split(',').collect();
         if cells.len() != TRIAL_COLUMNS.len() {
-            bail!("{at}: {} cells, expected {} ({})", cells.len(), TRIAL_COLUMNS.len(), TRIAL_COLUMNS.join(","));
+            bail!(
+                "{at}: {} cells, expected {} ({})",
+                cells.len(),
+                TRIAL_COLUMNS.len(),
+                TRIAL_COLUMNS.join(",")
+            );
         }
         let col = |name: &str| cells[TRIAL_COLUMNS.iter().position(|c| *c == name).unwrap_or(0)];
         let f = |name: &str| -> Result<f64> {
@@ -167,11 +183,22 @@ impl TrialRow {
             if c.is_empty() {
                 Ok(f64::NAN)
             } else {
-                c.parse().with_context(|| format!("{at}: column {name} = '{c}' is not a number"))
+                c.parse()
+                    .with_context(|| format!("{at}: column {name} = '{c}' is not a number"))
             }
         };
-        let o = |name: &str| -> Result<Option<f64>> { if col(name).is_empty() { Ok(None) } else { f(name).map(Some) } };
-        let u = |name: &str| -> Result<u64> { col(name).parse().with_context(|| format!("{at}: column {name} = '{}' is not an integer", col(name))) };
+        let o = |name: &str| -> Result<Option<f64>> {
+            if col(name).is_empty() {
+                Ok(None)
+            } else {
+                f(name).map(Some)
+            }
+        };
+        let u = |name: &str| -> Result<u64> {
+            col(name)
+                .parse()
+                .with_context(|| format!("{at}: column {name} = '{}' is not an integer", col(name)))
+        };
         let flag = |name: &str| -> Result<bool> {
             match col(name) {
                 "0" => Ok(false),
@@ -218,9 +245,15 @@ pub fn read_trials(text: &str, origin: &str) -> Result<Vec<TrialRow>> {
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     if header != TRIAL_COLUMNS.join(",") {
-        bail!("{origin}: header is not the trials.csv header ({})", TRIAL_COLUMNS.join(","));
+        bail!(
+            "{origin}: header is not the trials.csv header ({})",
+            TRIAL_COLUMNS.join(",")
+        );
     }
-    lines.enumerate().map(|(i, l)| TrialRow::parse(l, &format!("{origin} line {}", i + 2))).collect()
+    lines
+        .enumerate()
+        .map(|(i, l)| TrialRow::parse(l, &format!("{origin} line {}", i + 2)))
+        .collect()
 }
 
 /// The trials table.
@@ -245,7 +278,11 @@ pub fn summaries(rows: &[TrialRow]) -> Vec<(String, String, Summary)> {
     names
         .into_iter()
         .map(|(c, scen)| {
-            let trials: Vec<TrialSummary> = rows.iter().filter(|r| r.controller == c).map(|r| r.summary.clone()).collect();
+            let trials: Vec<TrialSummary> = rows
+                .iter()
+                .filter(|r| r.controller == c)
+                .map(|r| r.summary.clone())
+                .collect();
             (c, scen, summarize(&trials))
         })
         .collect()
@@ -273,14 +310,26 @@ pub fn summary_csv(s: &[(String, String, Summary)]) -> String {
         ] {
             let _ = write!(out, ",{}", num(x));
         }
-        let _ = writeln!(out, ",{},{},{}", opt(m.qp_solve_mean_us), opt(m.qp_solve_max_us), m.fallback_steps);
+        let _ = writeln!(
+            out,
+            ",{},{},{}",
+            opt(m.qp_solve_mean_us),
+            opt(m.qp_solve_max_us),
+            m.fallback_steps
+        );
     }
     out
 }
 
 /// `summary.md`: the seed's Table I layout, rows = controllers, arrows = the better direction.
 pub fn summary_md(scenario: &str, s: &[(String, String, Summary)]) -> String {
-    let f = |x: f64, digits: usize| if x.is_nan() { "-".to_string() } else { format!("{x:.digits$}") };
+    let f = |x: f64, digits: usize| {
+        if x.is_nan() {
+            "-".to_string()
+        } else {
+            format!("{x:.digits$}")
+        }
+    };
     let mut out = format!(
         "Scenario `{scenario}`. Failed trials count toward the success rate only (the seed's rule); errors are means over each trial's hold window.\n\n"
     );
@@ -341,13 +390,20 @@ mod tests {
 
     #[test]
     fn a_trials_table_reads_back_bit_for_bit() {
-        let rows = vec![row("hqp", 0, true), row("hqp", 1, false), row("wqp", 0, true)];
+        let rows = vec![
+            row("hqp", 0, true),
+            row("hqp", 1, false),
+            row("wqp", 0, true),
+        ];
         let text = trials_csv(&rows);
         assert!(text.starts_with("controller,scenario,trial,seed,success,reached,failure_reason,"));
         let back = read_trials(&text, "trials.csv").unwrap();
         // NaN != NaN: compare the written form, which is exact for every number.
         assert_eq!(trials_csv(&back), text);
-        assert_eq!(back[1].summary.failure_reason.as_deref(), Some("controller_fallback: solver; infeasible"));
+        assert_eq!(
+            back[1].summary.failure_reason.as_deref(),
+            Some("controller_fallback: solver; infeasible")
+        );
         assert_eq!(back[0].summary.ee_pos_err_m, rows[0].summary.ee_pos_err_m);
     }
 
@@ -362,15 +418,25 @@ mod tests {
 
     #[test]
     fn summaries_keep_the_controller_order_and_apply_the_seeds_exclusion() {
-        let rows = vec![row("wqp", 0, true), row("hqp", 0, true), row("wqp", 1, false)];
+        let rows = vec![
+            row("wqp", 0, true),
+            row("hqp", 0, true),
+            row("wqp", 1, false),
+        ];
         let s = summaries(&rows);
-        assert_eq!(s.iter().map(|x| x.0.as_str()).collect::<Vec<_>>(), ["wqp", "hqp"]);
+        assert_eq!(
+            s.iter().map(|x| x.0.as_str()).collect::<Vec<_>>(),
+            ["wqp", "hqp"]
+        );
         assert_eq!(s[0].2.success_rate, 0.5);
         assert_eq!(s[0].2.ee_pos_err_m, 0.1);
         let csv = summary_csv(&s);
         assert_eq!(csv.lines().next().unwrap(), SUMMARY_COLUMNS.join(","));
         assert_eq!(csv.lines().count(), 3);
         let md = summary_md("fixed_points", &s);
-        assert!(md.contains("| wqp | 2 | 50.0 |") && md.contains("success (%) ↑"), "{md}");
+        assert!(
+            md.contains("| wqp | 2 | 50.0 |") && md.contains("success (%) ↑"),
+            "{md}"
+        );
     }
 }

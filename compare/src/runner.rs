@@ -18,7 +18,10 @@ use anyhow::{bail, Context, Result};
 use nalgebra::{DVector, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use wqm_models::{ControlStatus, Controller, Data, EeCommand, EpsRefSchedule, Measurement, PhaseVariable, Robot, SE3};
+use wqm_models::{
+    ControlStatus, Controller, Data, EeCommand, EpsRefSchedule, Measurement, PhaseVariable, Robot,
+    SE3,
+};
 use wqm_policy::{Contract, Network, PolicyController};
 use wqm_sim::{Sim, SimSettings};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
@@ -56,13 +59,21 @@ pub struct PolicySpec {
 impl ControllerSpec {
     /// Parses a comma-separated list; names must be unique.
     pub fn parse_list(list: &str) -> Result<Vec<Self>> {
-        let specs = list.split(',').map(str::trim).filter(|s| !s.is_empty()).map(Self::parse).collect::<Result<Vec<_>>>()?;
+        let specs = list
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(Self::parse)
+            .collect::<Result<Vec<_>>>()?;
         if specs.is_empty() {
             bail!("no controllers given; valid: {CONTROLLER_CHOICES}");
         }
         for (i, a) in specs.iter().enumerate() {
             if specs[..i].iter().any(|b| b.name() == a.name()) {
-                bail!("controller name '{}' appears twice (a policy is named after its file's stem)", a.name());
+                bail!(
+                    "controller name '{}' appears twice (a policy is named after its file's stem)",
+                    a.name()
+                );
             }
         }
         Ok(specs)
@@ -89,8 +100,16 @@ impl ControllerSpec {
         if actor.extension().is_none_or(|e| e != "onnx") {
             bail!("controller '{s}': expected an .onnx file after 'policy:'; valid: {CONTROLLER_CHOICES}");
         }
-        let name = actor.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Ok(Self::Policy(PolicySpec { name, actor, encoder, deploy }))
+        let name = actor
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Self::Policy(PolicySpec {
+            name,
+            actor,
+            encoder,
+            deploy,
+        }))
     }
 
     /// Name in tables and CSV.
@@ -122,13 +141,30 @@ impl ControllerSpec {
     /// The controller, ready for a trial.
     pub fn build(&self, robot: &Robot, wbc: &WbcSettings) -> Result<Ctrl> {
         Ok(match self {
-            Self::Hqp => Ctrl::Wbc(Box::new(WbcController::new(robot, Mode::Hierarchical, wbc.clone())?)),
-            Self::Wqp => Ctrl::Wbc(Box::new(WbcController::new(robot, Mode::Weighted, wbc.clone())?)),
+            Self::Hqp => Ctrl::Wbc(Box::new(WbcController::new(
+                robot,
+                Mode::Hierarchical,
+                wbc.clone(),
+            )?)),
+            Self::Wqp => Ctrl::Wbc(Box::new(WbcController::new(
+                robot,
+                Mode::Weighted,
+                wbc.clone(),
+            )?)),
             Self::Policy(p) => {
-                let actor = Network::load(&p.actor).with_context(|| format!("policy {}", p.actor.display()))?;
-                let encoder = p.encoder.as_ref().map(Network::load).transpose().context("policy encoder")?;
+                let actor = Network::load(&p.actor)
+                    .with_context(|| format!("policy {}", p.actor.display()))?;
+                let encoder = p
+                    .encoder
+                    .as_ref()
+                    .map(Network::load)
+                    .transpose()
+                    .context("policy encoder")?;
                 let beside = p.actor.with_extension("toml");
-                let deploy = p.deploy.clone().or_else(|| beside.exists().then_some(beside));
+                let deploy = p
+                    .deploy
+                    .clone()
+                    .or_else(|| beside.exists().then_some(beside));
                 let contract = match &deploy {
                     Some(path) => {
                         let text = std::fs::read_to_string(path).with_context(|| format!("reading deploy file {}", path.display()))?;
@@ -143,7 +179,9 @@ impl ControllerSpec {
                         ),
                     },
                 };
-                Ctrl::Policy(Box::new(PolicyController::new(&p.name, robot, contract, actor, encoder)?))
+                Ctrl::Policy(Box::new(PolicyController::new(
+                    &p.name, robot, contract, actor, encoder,
+                )?))
             }
         })
     }
@@ -201,7 +239,14 @@ impl Default for RunOptions {
         // The solver's wall-time limit would make results depend on the machine's load; the
         // iteration limit still bounds every solve.
         wbc.solver.time_limit_s = 1.0;
-        Self { log_every: 10, steps: true, timing: true, wbc, sim: SimSettings::default(), fallback_fail_s: 0.1 }
+        Self {
+            log_every: 10,
+            steps: true,
+            timing: true,
+            wbc,
+            sim: SimSettings::default(),
+            fallback_fail_s: 0.1,
+        }
     }
 }
 
@@ -226,6 +271,8 @@ pub struct TrialOutput {
     pub pushes: usize,
     /// Its `steps.csv` rows (empty when not logged).
     pub steps_csv: String,
+    /// `(t, d_p, d_theta)` at every logged step (for the plots).
+    pub series: Vec<(f64, f64, f64)>,
     /// Wall time in the simulator, s.
     pub sim_wall_s: f64,
     /// Wall time in the controller, s.
@@ -287,7 +334,15 @@ fn quat(r: &SE3) -> [f64; 4] {
 
 /// Text of a CSV cell: no commas, quotes or line breaks.
 pub fn clean_cell(s: &str) -> String {
-    s.chars().map(|c| if matches!(c, ',' | '"' | '\n' | '\r') { ';' } else { c }).collect()
+    s.chars()
+        .map(|c| {
+            if matches!(c, ',' | '"' | '\n' | '\r') {
+                ';'
+            } else {
+                c
+            }
+        })
+        .collect()
 }
 
 /// The EE pose and the wheel-centre xy in the base frame at `q`.
@@ -313,10 +368,16 @@ impl Kin {
 /// Placements of the stand pose: `(world_from_base, world_from_ee, wheel xy in the base frame)`.
 pub fn stand_placements(robot: &Robot) -> Result<(SE3, SE3, Vec<Vector2<f64>>)> {
     let q = robot.pose_q("stand")?;
-    let mut kin = Kin { data: Data::new(&robot.model) };
+    let mut kin = Kin {
+        data: Data::new(&robot.model),
+    };
     let mut xy = Vec::new();
     kin.wheel_xy(robot, &q, &mut xy);
-    Ok((kin.data.o_m_f[robot.ids.base_frame], kin.data.o_m_f[robot.ids.ee_frame], xy))
+    Ok((
+        kin.data.o_m_f[robot.ids.base_frame],
+        kin.data.o_m_f[robot.ids.ee_frame],
+        xy,
+    ))
 }
 
 fn se3_distance(a: &SE3, b: &SE3) -> f64 {
@@ -324,7 +385,13 @@ fn se3_distance(a: &SE3, b: &SE3) -> f64 {
 }
 
 /// Runs one controller through one trial.
-pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &ControllerSpec, opts: &RunOptions) -> Result<TrialOutput> {
+pub fn run_trial(
+    robot: &Robot,
+    scenario: &Scenario,
+    trial: &Trial,
+    spec: &ControllerSpec,
+    opts: &RunOptions,
+) -> Result<TrialOutput> {
     let name = spec.name().to_string();
     let mut out = TrialOutput {
         controller: name.clone(),
@@ -336,11 +403,15 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
         friction_factor: trial.friction_factor,
         pushes: trial.pushes.len(),
         steps_csv: String::new(),
+        series: Vec::new(),
         sim_wall_s: 0.0,
         ctrl_wall_s: 0.0,
     };
     let (_, _, nominal_xy) = stand_placements(robot)?;
-    let mut metrics = TrialMetrics::new(scenario.duration_s - scenario.hold_window_s, nominal_xy.clone());
+    let mut metrics = TrialMetrics::new(
+        scenario.duration_s - scenario.hold_window_s,
+        nominal_xy.clone(),
+    );
 
     let mut sim = Sim::new(robot, opts.sim.clone(), trial.terrain.clone())?;
     let q0 = robot.pose_q("stand")?;
@@ -374,17 +445,27 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
     let mut noise_rng = ChaCha8Rng::seed_from_u64(trial.noise_seed);
     let noisy = trial.noise.is_active();
     let mut tau = vec![0.0; nj];
-    let mut kin = Kin { data: Data::new(&robot.model) };
+    let mut kin = Kin {
+        data: Data::new(&robot.model),
+    };
     let mut wheel_xy = Vec::new();
     let mut segment = 0;
     let start_ee = sim.readout().world_from_ee;
-    let mut schedule = EpsRefSchedule { eps_0: se3_distance(&trial.targets.at(0.0), &start_ee), speed: scenario.eps_speed };
+    let mut schedule = EpsRefSchedule {
+        eps_0: se3_distance(&trial.targets.at(0.0), &start_ee),
+        speed: scenario.eps_speed,
+    };
     let mut segment_start = 0.0;
     let mut consecutive_fallbacks = 0usize;
     let mut last_reason = String::new();
     {
         let (contact, _) = sim.wheel_contacts();
-        ctrl.as_controller().reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact });
+        ctrl.as_controller().reset(&Measurement {
+            t_s: 0.0,
+            q: &q,
+            v: &v,
+            wheel_contact: &contact,
+        });
     }
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -394,7 +475,13 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
         vm.copy_from(&v);
         if noisy {
             let n = &trial.noise;
-            let mut u = |a: f64| if a > 0.0 { noise_rng.random_range(-a..=a) } else { 0.0 };
+            let mut u = |a: f64| {
+                if a > 0.0 {
+                    noise_rng.random_range(-a..=a)
+                } else {
+                    0.0
+                }
+            };
             for i in 7..qm.len() {
                 qm[i] += u(n.joint_pos_rad);
             }
@@ -415,8 +502,16 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
             schedule.eps_0 = se3_distance(&target, &sim.readout().world_from_ee);
             metrics.start_segment(t);
         }
-        let command = EeCommand { world_from_target: target, eps_ref: schedule.at(t - segment_start) };
-        let m = Measurement { t_s: t, q: &qm, v: &vm, wheel_contact: &contact };
+        let command = EeCommand {
+            world_from_target: target,
+            eps_ref: schedule.at(t - segment_start),
+        };
+        let m = Measurement {
+            t_s: t,
+            q: &qm,
+            v: &vm,
+            wheel_contact: &contact,
+        };
         let c0 = Instant::now();
         let status = ctrl.as_controller().control(&m, &command, &mut tau);
         out.ctrl_wall_s += c0.elapsed().as_secs_f64();
@@ -431,9 +526,16 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
                 last_reason = why;
             }
         }
-        let bad_torque = tau.iter().zip(robot.model.joints()).position(|(x, j)| !x.is_finite() || x.abs() > j.limits.effort + 1e-9);
+        let bad_torque = tau
+            .iter()
+            .zip(robot.model.joints())
+            .position(|(x, j)| !x.is_finite() || x.abs() > j.limits.effort + 1e-9);
         if let Some(i) = bad_torque {
-            metrics.fail(format!("controller_error: torque {} on {} outside its limit", tau[i], robot.model.joints()[i].name));
+            metrics.fail(format!(
+                "controller_error: torque {} on {} outside its limit",
+                tau[i],
+                robot.model.joints()[i].name
+            ));
             out.failure_t_s = Some(t);
             break;
         }
@@ -463,23 +565,55 @@ pub fn run_trial(robot: &Robot, scenario: &Scenario, trial: &Trial, spec: &Contr
                 wheel_xy_base: &wheel_xy,
             };
             metrics.push(&sample);
+            let e = PoseError::between(&target, &r.world_from_ee);
+            out.series.push((t_log, e.position_m, e.angle_rad));
             if opts.steps {
-                let e = PoseError::between(&target, &r.world_from_ee);
-                let power: f64 = r.tau_nm.iter().zip(qdot.iter()).map(|(a, b)| (a * b).abs()).sum();
-                let dev: f64 = wheel_xy.iter().zip(&nominal_xy).map(|(p, n)| (p - n).norm()).sum();
+                let power: f64 = r
+                    .tau_nm
+                    .iter()
+                    .zip(qdot.iter())
+                    .map(|(a, b)| (a * b).abs())
+                    .sum();
+                let dev: f64 = wheel_xy
+                    .iter()
+                    .zip(&nominal_xy)
+                    .map(|(p, n)| (p - n).norm())
+                    .sum();
                 let row = &mut out.steps_csv;
-                let _ = write!(row, "{name},{},{},{},{}", scenario.name, trial.trial, trial.seed, t_log);
+                let _ = write!(
+                    row,
+                    "{name},{},{},{},{}",
+                    scenario.name, trial.trial, trial.seed, t_log
+                );
                 let ee = &r.world_from_ee;
                 let sign = if r.q[6] < 0.0 { -1.0 } else { 1.0 };
                 let base_q = [sign * r.q[3], sign * r.q[4], sign * r.q[5], sign * r.q[6]];
-                for x in ee.translation.iter().chain(quat(ee).iter()).chain(target.translation.iter()).chain(quat(&target).iter()) {
+                for x in ee
+                    .translation
+                    .iter()
+                    .chain(quat(ee).iter())
+                    .chain(target.translation.iter())
+                    .chain(quat(&target).iter())
+                {
                     let _ = write!(row, ",{x}");
                 }
-                let _ = write!(row, ",{},{},{},{}", e.position_m, e.angle_rad, e.frobenius, e.se3_distance());
+                let _ = write!(
+                    row,
+                    ",{},{},{},{}",
+                    e.position_m,
+                    e.angle_rad,
+                    e.frobenius,
+                    e.se3_distance()
+                );
                 for x in r.q.rows(0, 3).iter().chain(base_q.iter()) {
                     let _ = write!(row, ",{x}");
                 }
-                let _ = write!(row, ",{},{},{power},{dev},{segment}", phase.d(command.eps_ref), command.eps_ref);
+                let _ = write!(
+                    row,
+                    ",{},{},{power},{dev},{segment}",
+                    phase.d(command.eps_ref),
+                    command.eps_ref
+                );
                 match last_solve {
                     Some((st, it, ss)) => {
                         if opts.timing {

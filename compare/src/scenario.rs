@@ -14,11 +14,23 @@ use wqm_sim::{Push, Terrain};
 
 /// The embedded scenario files, by name.
 pub const BUILTIN: [(&str, &str); 6] = [
-    ("fixed_points", include_str!("../scenarios/fixed_points.toml")),
-    ("spatial_circle", include_str!("../scenarios/spatial_circle.toml")),
-    ("random_around", include_str!("../scenarios/random_around.toml")),
+    (
+        "fixed_points",
+        include_str!("../scenarios/fixed_points.toml"),
+    ),
+    (
+        "spatial_circle",
+        include_str!("../scenarios/spatial_circle.toml"),
+    ),
+    (
+        "random_around",
+        include_str!("../scenarios/random_around.toml"),
+    ),
     ("loco_mani", include_str!("../scenarios/loco_mani.toml")),
-    ("rough_terrain", include_str!("../scenarios/rough_terrain.toml")),
+    (
+        "rough_terrain",
+        include_str!("../scenarios/rough_terrain.toml"),
+    ),
     ("disturbed", include_str!("../scenarios/disturbed.toml")),
 ];
 
@@ -147,7 +159,14 @@ pub struct SensorNoise {
 impl SensorNoise {
     /// Whether any amplitude is set.
     pub fn is_active(&self) -> bool {
-        [self.joint_pos_rad, self.joint_vel_rad_s, self.base_lin_vel_m_s, self.base_ang_vel_rad_s].iter().any(|a| *a > 0.0)
+        [
+            self.joint_pos_rad,
+            self.joint_vel_rad_s,
+            self.base_lin_vel_m_s,
+            self.base_ang_vel_rad_s,
+        ]
+        .iter()
+        .any(|a| *a > 0.0)
     }
 }
 
@@ -200,7 +219,14 @@ impl TrialTargets {
     pub fn at(&self, t_s: f64) -> SE3 {
         match self {
             TrialTargets::Fixed(p) => *p,
-            TrialTargets::Circle { centre, radius_m, period_s, phase_rad, plane, rotation } => {
+            TrialTargets::Circle {
+                centre,
+                radius_m,
+                period_s,
+                phase_rad,
+                plane,
+                rotation,
+            } => {
                 let a = std::f64::consts::TAU * t_s / period_s + phase_rad;
                 let (c, s) = (radius_m * a.cos(), radius_m * a.sin());
                 let d = match plane {
@@ -217,7 +243,10 @@ impl TrialTargets {
     /// Index of the target active at `t_s` (0 unless the trial moves its target).
     pub fn segment(&self, t_s: f64) -> usize {
         match self {
-            TrialTargets::Sequence(list) => list.iter().rposition(|(start, _)| *start <= t_s).unwrap_or(0),
+            TrialTargets::Sequence(list) => list
+                .iter()
+                .rposition(|(start, _)| *start <= t_s)
+                .unwrap_or(0),
             _ => 0,
         }
     }
@@ -254,7 +283,11 @@ fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
 }
 
 fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> Matrix3<f64> {
-    let axis = Vector3::new(rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0));
+    let axis = Vector3::new(
+        rng.random_range(-1.0..=1.0),
+        rng.random_range(-1.0..=1.0),
+        rng.random_range(-1.0..=1.0),
+    );
     let angle = max_angle * rng.random_range(0.0..=1.0);
     if axis.norm() > 1e-9 {
         exp3(&(axis.normalize() * angle))
@@ -273,17 +306,32 @@ const STANCE_DISTANCES_M: [f64; 6] = [0.2, 0.35, 0.5, 0.65, 0.8, 0.95];
 /// Whether the arm reaches `target` from the stand stance or from a stance on the line to it,
 /// facing it (the base at stand height and attitude, turned toward the target).
 fn reachable(ik: &ArmIk, seed_q: &[f64], stand_base: &SE3, target: &SE3) -> bool {
-    if ik.solve(&stand_base.inverse().compose(target), seed_q).is_ok() {
+    if ik
+        .solve(&stand_base.inverse().compose(target), seed_q)
+        .is_ok()
+    {
         return true;
     }
     let d = target.translation - stand_base.translation;
     let bearing = d.y.atan2(d.x);
     let dir = Vector3::new(bearing.cos(), bearing.sin(), 0.0);
     STANCE_DISTANCES_M.iter().any(|dist| {
-        let p = Vector3::new(target.translation.x, target.translation.y, stand_base.translation.z) - dir * *dist;
+        let p = Vector3::new(
+            target.translation.x,
+            target.translation.y,
+            stand_base.translation.z,
+        ) - dir * *dist;
         let base = SE3::new(rot_z(bearing) * stand_base.rotation, p);
         ik.solve(&base.inverse().compose(target), seed_q).is_ok()
     })
+}
+
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+fn non_negative(x: f64) -> bool {
+    x.is_finite() && x >= 0.0
 }
 
 /// Draws of candidate targets before a realisation gives up.
@@ -297,12 +345,17 @@ impl Scenario {
         }
         let path = std::path::Path::new(name_or_file);
         if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {name_or_file}"))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read scenario file {name_or_file}"))?;
             return Self::from_toml(&text, name_or_file);
         }
         bail!(
             "unknown scenario '{name_or_file}'; built-in scenarios: {} (or give a .toml file)",
-            BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            BUILTIN
+                .iter()
+                .map(|(n, _)| *n)
+                .collect::<Vec<_>>()
+                .join(", ")
         )
     }
 
@@ -319,13 +372,21 @@ impl Scenario {
     }
 
     fn validate(&self) -> Result<()> {
-        for (what, v) in [("duration_s", self.duration_s), ("eps_speed", self.eps_speed), ("hold_window_s", self.hold_window_s)] {
+        for (what, v) in [
+            ("duration_s", self.duration_s),
+            ("eps_speed", self.eps_speed),
+            ("hold_window_s", self.hold_window_s),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 bail!("{what} = {v}: expected a finite value > 0");
             }
         }
         if self.hold_window_s > self.duration_s {
-            bail!("hold_window_s = {} exceeds duration_s = {}", self.hold_window_s, self.duration_s);
+            bail!(
+                "hold_window_s = {} exceeds duration_s = {}",
+                self.hold_window_s,
+                self.duration_s
+            );
         }
         if self.trials == 0 {
             bail!("trials = 0: expected at least 1");
@@ -337,32 +398,55 @@ impl Scenario {
             Ok(())
         };
         match &self.targets {
-            Targets::FixedPoints { box_m, max_angle_rad } => {
-                if box_m.iter().any(|b| !(b.is_finite() && *b >= 0.0)) || !(*max_angle_rad >= 0.0) {
+            Targets::FixedPoints {
+                box_m,
+                max_angle_rad,
+            } => {
+                if !box_m.iter().all(|b| non_negative(*b)) || !non_negative(*max_angle_rad) {
                     bail!("targets: box_m and max_angle_rad must be finite and non-negative");
                 }
             }
-            Targets::SpatialCircle { radius_m, period_s, .. } => {
+            Targets::SpatialCircle {
+                radius_m, period_s, ..
+            } => {
                 if !(*radius_m > 0.0 && *period_s > 0.0) {
                     bail!("targets: radius_m and period_s must be > 0");
                 }
             }
-            Targets::RandomAround { distance_m, height_m, .. } => {
+            Targets::RandomAround {
+                distance_m,
+                height_m,
+                ..
+            } => {
                 range("targets.distance_m", *distance_m, 0.0)?;
                 range("targets.height_m", *height_m, 0.0)?;
             }
-            Targets::LocoMani { distance_m, height_m, targets, segment_s, .. } => {
+            Targets::LocoMani {
+                distance_m,
+                height_m,
+                targets,
+                segment_s,
+                ..
+            } => {
                 range("targets.distance_m", *distance_m, 0.0)?;
                 range("targets.height_m", *height_m, 0.0)?;
-                if *targets == 0 || !(*segment_s > 0.0) {
+                if *targets == 0 || !positive(*segment_s) {
                     bail!("targets: targets must be >= 1 and segment_s > 0");
                 }
                 if (*targets as f64 * segment_s - self.duration_s).abs() > 1e-9 {
-                    bail!("duration_s = {} must equal targets x segment_s = {}", self.duration_s, *targets as f64 * segment_s);
+                    bail!(
+                        "duration_s = {} must equal targets x segment_s = {}",
+                        self.duration_s,
+                        *targets as f64 * segment_s
+                    );
                 }
             }
         }
-        if let TerrainSpec::Rough { amplitude_m, resolution_m } = &self.terrain {
+        if let TerrainSpec::Rough {
+            amplitude_m,
+            resolution_m,
+        } = &self.terrain
+        {
             if !(*amplitude_m >= 0.0 && *resolution_m > 0.0) {
                 bail!("terrain: amplitude_m must be >= 0 and resolution_m > 0");
             }
@@ -371,7 +455,7 @@ impl Scenario {
         if d.pushes > 0 {
             range("disturbances.push_force_n", d.push_force_n, 0.0)?;
             range("disturbances.push_window_s", d.push_window_s, 0.0)?;
-            if !(d.push_duration_s > 0.0) {
+            if !positive(d.push_duration_s) {
                 bail!("disturbances.push_duration_s must be > 0 when pushes > 0");
             }
         }
@@ -380,7 +464,15 @@ impl Scenario {
             range("disturbances.friction_factor", f, 0.0)?;
         }
         let n = &d.noise;
-        if [n.joint_pos_rad, n.joint_vel_rad_s, n.base_lin_vel_m_s, n.base_ang_vel_rad_s].iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+        if [
+            n.joint_pos_rad,
+            n.joint_vel_rad_s,
+            n.base_lin_vel_m_s,
+            n.base_ang_vel_rad_s,
+        ]
+        .iter()
+        .any(|a| !(a.is_finite() && *a >= 0.0))
+        {
             bail!("disturbances.noise: amplitudes must be finite and non-negative");
         }
         Ok(())
@@ -389,16 +481,29 @@ impl Scenario {
     /// Trial `trial` for `base_seed`, around the EE pose `stand_ee` of the stand configuration
     /// with base placement `world_from_base`. Draws come in a fixed order (targets, terrain,
     /// disturbances), so adding a disturbance never changes the targets.
-    pub fn realise(&self, robot: &Robot, world_from_base: &SE3, stand_ee: &SE3, base_seed: u64, trial: u64) -> Result<Trial> {
+    pub fn realise(
+        &self,
+        robot: &Robot,
+        world_from_base: &SE3,
+        stand_ee: &SE3,
+        base_seed: u64,
+        trial: u64,
+    ) -> Result<Trial> {
         let mut rng = ChaCha8Rng::seed_from_u64(base_seed);
         rng.set_stream(trial);
         let targets = self.realise_targets(&mut rng, robot, world_from_base, stand_ee)?;
         let terrain_seed: u64 = rng.random();
         let terrain = match &self.terrain {
             TerrainSpec::Flat => Terrain::Flat,
-            TerrainSpec::Rough { amplitude_m, resolution_m } => {
-                Terrain::Rough { amplitude_m: *amplitude_m, seed: terrain_seed, size_m: 20.0, resolution_m: *resolution_m }
-            }
+            TerrainSpec::Rough {
+                amplitude_m,
+                resolution_m,
+            } => Terrain::Rough {
+                amplitude_m: *amplitude_m,
+                seed: terrain_seed,
+                size_m: 20.0,
+                resolution_m: *resolution_m,
+            },
         };
         let d = &self.disturbances;
         let mut pushes = Vec::with_capacity(d.pushes);
@@ -416,22 +521,52 @@ impl Scenario {
         let payload_kg = uniform(&mut rng, d.payload_kg);
         let friction_factor = uniform(&mut rng, d.friction_factor.unwrap_or([1.0, 1.0]));
         let noise_seed: u64 = rng.random();
-        Ok(Trial { trial, seed: base_seed, targets, terrain, pushes, payload_kg, friction_factor, noise: d.noise.clone(), noise_seed })
+        Ok(Trial {
+            trial,
+            seed: base_seed,
+            targets,
+            terrain,
+            pushes,
+            payload_kg,
+            friction_factor,
+            noise: d.noise.clone(),
+            noise_seed,
+        })
     }
 
-    fn realise_targets(&self, rng: &mut ChaCha8Rng, robot: &Robot, world_from_base: &SE3, stand_ee: &SE3) -> Result<TrialTargets> {
+    fn realise_targets(
+        &self,
+        rng: &mut ChaCha8Rng,
+        robot: &Robot,
+        world_from_base: &SE3,
+        stand_ee: &SE3,
+    ) -> Result<TrialTargets> {
         let ik = ArmIk::new(robot)?;
         let seed_q: Vec<f64> = robot.ids.arm.iter().map(|_| 0.0).collect();
         // The stand EE orientation turned about z by `yaw`: "looking" toward a bearing.
-        let around = |rng: &mut ChaCha8Rng, from: Vector3<f64>, distance_m: [f64; 2], height_m: [f64; 2], max_angle: f64| {
+        let around = |rng: &mut ChaCha8Rng,
+                      from: Vector3<f64>,
+                      distance_m: [f64; 2],
+                      height_m: [f64; 2],
+                      max_angle: f64| {
             let bearing = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             let dist = uniform(rng, distance_m);
             let z = uniform(rng, height_m);
             let rot = random_rotation(rng, max_angle) * rot_z(bearing) * stand_ee.rotation;
-            SE3::new(rot, Vector3::new(from.x + dist * bearing.cos(), from.y + dist * bearing.sin(), z))
+            SE3::new(
+                rot,
+                Vector3::new(
+                    from.x + dist * bearing.cos(),
+                    from.y + dist * bearing.sin(),
+                    z,
+                ),
+            )
         };
         match &self.targets {
-            Targets::FixedPoints { box_m, max_angle_rad } => {
+            Targets::FixedPoints {
+                box_m,
+                max_angle_rad,
+            } => {
                 for _ in 0..MAX_DRAWS {
                     let offset = Vector3::new(
                         rng.random_range(-box_m[0]..=box_m[0]),
@@ -441,13 +576,24 @@ impl Scenario {
                     let rot = random_rotation(rng, *max_angle_rad);
                     let target = SE3::new(rot * stand_ee.rotation, stand_ee.translation + offset);
                     // Reachable from the stand stance: the arm alone places the EE there.
-                    if ik.solve(&world_from_base.inverse().compose(&target), &seed_q).is_ok() {
+                    if ik
+                        .solve(&world_from_base.inverse().compose(&target), &seed_q)
+                        .is_ok()
+                    {
                         return Ok(TrialTargets::Fixed(target));
                     }
                 }
-                bail!("scenario {}: no reachable target found in {MAX_DRAWS} draws (box too large?)", self.name)
+                bail!(
+                    "scenario {}: no reachable target found in {MAX_DRAWS} draws (box too large?)",
+                    self.name
+                )
             }
-            Targets::SpatialCircle { radius_m, period_s, centre_offset_m, plane } => Ok(TrialTargets::Circle {
+            Targets::SpatialCircle {
+                radius_m,
+                period_s,
+                centre_offset_m,
+                plane,
+            } => Ok(TrialTargets::Circle {
                 centre: stand_ee.translation + Vector3::from(*centre_offset_m),
                 radius_m: *radius_m,
                 period_s: *period_s,
@@ -455,16 +601,32 @@ impl Scenario {
                 plane: *plane,
                 rotation: stand_ee.rotation,
             }),
-            Targets::RandomAround { distance_m, height_m, max_angle_rad } => {
+            Targets::RandomAround {
+                distance_m,
+                height_m,
+                max_angle_rad,
+            } => {
                 for _ in 0..MAX_DRAWS {
-                    let target = around(rng, world_from_base.translation, *distance_m, *height_m, *max_angle_rad);
+                    let target = around(
+                        rng,
+                        world_from_base.translation,
+                        *distance_m,
+                        *height_m,
+                        *max_angle_rad,
+                    );
                     if reachable(&ik, &seed_q, world_from_base, &target) {
                         return Ok(TrialTargets::Fixed(target));
                     }
                 }
                 bail!("scenario {}: no reachable target found in {MAX_DRAWS} draws (ranges too wide?)", self.name)
             }
-            Targets::LocoMani { distance_m, height_m, max_angle_rad, targets, segment_s } => {
+            Targets::LocoMani {
+                distance_m,
+                height_m,
+                max_angle_rad,
+                targets,
+                segment_s,
+            } => {
                 let mut list = Vec::with_capacity(*targets);
                 let mut from = world_from_base.translation;
                 for k in 0..*targets {
@@ -498,14 +660,21 @@ mod tests {
     #[test]
     fn an_unknown_scenario_names_the_valid_ones() {
         let err = Scenario::load("fixed_point").unwrap_err().to_string();
-        assert!(err.contains("fixed_points") && err.contains("spatial_circle"), "{err}");
+        assert!(
+            err.contains("fixed_points") && err.contains("spatial_circle"),
+            "{err}"
+        );
     }
 
     #[test]
     fn a_misspelled_key_is_refused() {
-        let text = include_str!("../scenarios/fixed_points.toml").replace("hold_window_s", "hold_window");
+        let text =
+            include_str!("../scenarios/fixed_points.toml").replace("hold_window_s", "hold_window");
         let err = format!("{:#}", Scenario::from_toml(&text, "mine.toml").unwrap_err());
-        assert!(err.contains("hold_window") && err.contains("mine.toml"), "{err}");
+        assert!(
+            err.contains("hold_window") && err.contains("mine.toml"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -523,7 +692,9 @@ mod tests {
         let c = s.realise(&robot, &base, &ee, 7, 4).unwrap();
         assert_eq!(a, b);
         assert_ne!(a.targets, c.targets);
-        let TrialTargets::Fixed(t) = a.targets else { panic!("fixed") };
+        let TrialTargets::Fixed(t) = a.targets else {
+            panic!("fixed")
+        };
         let d = t.translation - ee.translation;
         assert!(d.x.abs() <= 0.15 && d.y.abs() <= 0.15 && d.z.abs() <= 0.1);
     }
@@ -549,7 +720,10 @@ mod tests {
         let mut data = wqm_models::Data::new(&robot.model);
         wqm_models::forward_kinematics(&robot.model, &mut data, &q).unwrap();
         wqm_models::update_frame_placements(&robot.model, &mut data);
-        let (base, ee) = (data.o_m_f[robot.ids.base_frame], data.o_m_f[robot.ids.ee_frame]);
+        let (base, ee) = (
+            data.o_m_f[robot.ids.base_frame],
+            data.o_m_f[robot.ids.ee_frame],
+        );
         (robot, base, ee)
     }
 
@@ -559,10 +733,17 @@ mod tests {
         let s = Scenario::load("random_around").unwrap();
         let mut behind = 0;
         for trial in 0..40 {
-            let TrialTargets::Fixed(t) = s.realise(&robot, &base, &ee, 3, trial).unwrap().targets else { panic!("fixed") };
+            let TrialTargets::Fixed(t) = s.realise(&robot, &base, &ee, 3, trial).unwrap().targets
+            else {
+                panic!("fixed")
+            };
             let d = t.translation - base.translation;
             let horizontal = (d.x * d.x + d.y * d.y).sqrt();
-            assert!((0.3..=1.5).contains(&horizontal) && (0.2..=0.9).contains(&t.translation.z), "{:?}", t.translation);
+            assert!(
+                (0.3..=1.5).contains(&horizontal) && (0.2..=0.9).contains(&t.translation.z),
+                "{:?}",
+                t.translation
+            );
             behind += usize::from(d.x < 0.0);
         }
         assert!(behind > 5, "targets behind the robot too ({behind} of 40)");
@@ -573,7 +754,9 @@ mod tests {
         let (robot, base, ee) = stand();
         let s = Scenario::load("loco_mani").unwrap();
         let trial = s.realise(&robot, &base, &ee, 0, 5).unwrap();
-        let TrialTargets::Sequence(list) = &trial.targets else { panic!("sequence") };
+        let TrialTargets::Sequence(list) = &trial.targets else {
+            panic!("sequence")
+        };
         assert_eq!(list.len(), 2);
         assert_eq!((list[0].0, list[1].0), (0.0, 15.0));
         let mut from = base.translation;
@@ -593,21 +776,34 @@ mod tests {
         let (robot, base, ee) = stand();
         let rough = Scenario::load("rough_terrain").unwrap();
         let plain = Scenario::load("random_around").unwrap();
-        let (a, b) = (rough.realise(&robot, &base, &ee, 1, 0).unwrap(), rough.realise(&robot, &base, &ee, 1, 1).unwrap());
+        let (a, b) = (
+            rough.realise(&robot, &base, &ee, 1, 0).unwrap(),
+            rough.realise(&robot, &base, &ee, 1, 1).unwrap(),
+        );
         assert!(matches!(a.terrain, Terrain::Rough { amplitude_m, .. } if amplitude_m == 0.03));
         assert_ne!(a.terrain, b.terrain, "each trial has its own heights");
         // Same draws for the targets: the terrain does not change them.
-        assert_eq!(a.targets, plain.realise(&robot, &base, &ee, 1, 0).unwrap().targets);
+        assert_eq!(
+            a.targets,
+            plain.realise(&robot, &base, &ee, 1, 0).unwrap().targets
+        );
 
         let d = Scenario::load("disturbed").unwrap();
         let f = Scenario::load("fixed_points").unwrap();
         let t = d.realise(&robot, &base, &ee, 2, 4).unwrap();
         assert_eq!(t, d.realise(&robot, &base, &ee, 2, 4).unwrap());
-        assert_eq!(t.targets, f.realise(&robot, &base, &ee, 2, 4).unwrap().targets);
+        assert_eq!(
+            t.targets,
+            f.realise(&robot, &base, &ee, 2, 4).unwrap().targets
+        );
         assert_eq!(t.pushes.len(), 2);
         for p in &t.pushes {
             let force = (p.force_n[0].powi(2) + p.force_n[1].powi(2)).sqrt();
-            assert!((30.0..=80.0).contains(&force) && (2.0..=6.0).contains(&p.start_s) && p.force_n[2] == 0.0);
+            assert!(
+                (30.0..=80.0).contains(&force)
+                    && (2.0..=6.0).contains(&p.start_s)
+                    && p.force_n[2] == 0.0
+            );
         }
         assert!((0.0..=1.0).contains(&t.payload_kg) && (0.6..=1.0).contains(&t.friction_factor));
         assert!(t.noise.is_active());
@@ -615,7 +811,8 @@ mod tests {
 
     #[test]
     fn a_loco_mani_duration_must_match_its_segments() {
-        let text = include_str!("../scenarios/loco_mani.toml").replace("duration_s = 30.0", "duration_s = 20.0");
+        let text = include_str!("../scenarios/loco_mani.toml")
+            .replace("duration_s = 30.0", "duration_s = 20.0");
         let err = format!("{:#}", Scenario::from_toml(&text, "mine.toml").unwrap_err());
         assert!(err.contains("targets x segment_s"), "{err}");
     }

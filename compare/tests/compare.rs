@@ -6,8 +6,15 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn wqm(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_wqm")).args(args).output().expect("run wqm");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_wqm"))
+        .args(args)
+        .output()
+        .expect("run wqm");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -29,12 +36,20 @@ fn short_scenario(dir: &Path) -> String {
 }
 
 fn read(dir: &Path, name: &str) -> String {
-    std::fs::read_to_string(dir.join(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()))
+    std::fs::read_to_string(dir.join(name))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()))
 }
 
 fn compare(dir: &Path, scenario: &str, extra: &[&str]) {
     let out = dir.display().to_string();
-    let mut args = vec!["compare", "--scenario", scenario, "--no-timing", "--out", &out];
+    let mut args = vec![
+        "compare",
+        "--scenario",
+        scenario,
+        "--no-timing",
+        "--out",
+        &out,
+    ];
     args.extend_from_slice(extra);
     let (ok, _, err) = wqm(&args);
     assert!(ok, "{err}");
@@ -49,32 +64,90 @@ fn the_same_command_writes_the_same_bytes_for_any_jobs_and_shards_merge_to_the_w
     compare(&a, &scenario, &[&common[..], &["--jobs", "2"]].concat());
     compare(&b, &scenario, &[&common[..], &["--jobs", "2"]].concat());
     compare(&c, &scenario, &[&common[..], &["--jobs", "1"]].concat());
-    for f in ["steps.csv", "trials.csv", "summary.csv", "summary.md"] {
-        assert_eq!(read(&a, f), read(&b, f), "{f} differs between two identical runs");
-        assert_eq!(read(&a, f), read(&c, f), "{f} differs between --jobs 2 and --jobs 1");
+    for f in [
+        "steps.csv",
+        "trials.csv",
+        "summary.csv",
+        "summary.md",
+        "ee_error.svg",
+        "summary.svg",
+    ] {
+        assert_eq!(
+            read(&a, f),
+            read(&b, f),
+            "{f} differs between two identical runs"
+        );
+        assert_eq!(
+            read(&a, f),
+            read(&c, f),
+            "{f} differs between --jobs 2 and --jobs 1"
+        );
     }
     // Trial-major order, controllers in the order given.
     let trials = read(&a, "trials.csv");
-    let order: Vec<String> = trials.lines().skip(1).map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",")).collect();
+    let order: Vec<String> = trials
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(","))
+        .collect();
     assert_eq!(
         order,
-        ["wqp,short_points,0", "hqp,short_points,0", "wqp,short_points,1", "hqp,short_points,1", "wqp,short_points,2", "hqp,short_points,2"]
+        [
+            "wqp,short_points,0",
+            "hqp,short_points,0",
+            "wqp,short_points,1",
+            "hqp,short_points,1",
+            "wqp,short_points,2",
+            "hqp,short_points,2"
+        ]
     );
 
     // Shards 2/2 then 1/2 (any order), merged.
     let (s1, s2, merged) = (base.join("s1"), base.join("s2"), base.join("merged"));
     compare(&s2, &scenario, &[&common[..], &["--shard", "2/2"]].concat());
     compare(&s1, &scenario, &[&common[..], &["--shard", "1/2"]].concat());
-    assert_eq!(read(&s1, "trials.csv").lines().count(), 1 + 2, "shard 1/2 of 3 trials holds trial 0 (x 2 controllers)");
-    let (ok, _, err) = wqm(&["merge", &s2.display().to_string(), &s1.display().to_string(), "--out", &merged.display().to_string()]);
+    assert_eq!(
+        read(&s1, "trials.csv").lines().count(),
+        1 + 2,
+        "shard 1/2 of 3 trials holds trial 0 (x 2 controllers)"
+    );
+    let (ok, _, err) = wqm(&[
+        "merge",
+        &s2.display().to_string(),
+        &s1.display().to_string(),
+        "--out",
+        &merged.display().to_string(),
+    ]);
     assert!(ok, "{err}");
-    for f in ["steps.csv", "trials.csv", "summary.csv", "summary.md"] {
-        assert_eq!(read(&a, f), read(&merged, f), "{f}: sharded and merged differs from unsharded");
+    for f in [
+        "steps.csv",
+        "trials.csv",
+        "summary.csv",
+        "summary.md",
+        "ee_error.svg",
+        "summary.svg",
+    ] {
+        assert_eq!(
+            read(&a, f),
+            read(&merged, f),
+            "{f}: sharded and merged differs from unsharded"
+        );
     }
+    let svg = read(&a, "ee_error.svg");
+    assert!(
+        svg.starts_with("<svg") && svg.contains(">\nwqp\n<") && svg.contains("d_p (m)"),
+        "the plot names its series and axes"
+    );
     // A missing shard is named.
-    let (ok, _, err) = wqm(&["merge", &s2.display().to_string(), "--out", &base.join("bad").display().to_string()]);
+    let (ok, _, err) = wqm(&[
+        "merge",
+        &s2.display().to_string(),
+        "--out",
+        &base.join("bad").display().to_string(),
+    ]);
     assert!(!ok && err.contains("missing"), "{err}");
-    let manifest: serde_json::Value = serde_json::from_str(&read(&merged, "manifest.json")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&read(&merged, "manifest.json")).unwrap();
     assert_eq!(manifest["trials"], 3);
     assert_eq!(manifest["merged_from"].as_array().unwrap().len(), 2);
     let _ = std::fs::remove_dir_all(&base);
@@ -84,15 +157,26 @@ fn the_same_command_writes_the_same_bytes_for_any_jobs_and_shards_merge_to_the_w
 fn table(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines();
     let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(String::from).collect()).collect();
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
     for r in &rows {
-        assert_eq!(r.len(), header.len(), "a row has {} cells, the header {}", r.len(), header.len());
+        assert_eq!(
+            r.len(),
+            header.len(),
+            "a row has {} cells, the header {}",
+            r.len(),
+            header.len()
+        );
     }
     (header, rows)
 }
 
 fn col(header: &[String], name: &str) -> usize {
-    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("column {name} missing from {header:?}"))
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("column {name} missing from {header:?}"))
 }
 
 #[test]
@@ -101,9 +185,22 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
     let scenario = short_scenario(&dir);
     let out = dir.join("out");
     let out_s = out.display().to_string();
-    let (ok, stdout, err) = wqm(&["compare", "--scenario", &scenario, "--controllers", "wqp", "--trials", "2", "--out", &out_s]);
+    let (ok, stdout, err) = wqm(&[
+        "compare",
+        "--scenario",
+        &scenario,
+        "--controllers",
+        "wqp",
+        "--trials",
+        "2",
+        "--out",
+        &out_s,
+    ]);
     assert!(ok, "{err}");
-    assert!(stdout.contains("| wqp | 2 |"), "the summary table is printed: {stdout}");
+    assert!(
+        stdout.contains("| wqp | 2 |"),
+        "the summary table is printed: {stdout}"
+    );
     let (th, trials) = table(&read(&out, "trials.csv"));
     for c in [
         "controller",
@@ -128,20 +225,41 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
     }
     assert_eq!(trials.len(), 2);
     let (sh, steps) = table(&read(&out, "steps.csv"));
-    for c in ["t_s", "ee_qx", "ee_qw", "target_qx", "target_qw", "base_qw", "phase_d", "eps_ref", "power_w", "qp_solve_time_us", "status"] {
+    for c in [
+        "t_s",
+        "ee_qx",
+        "ee_qw",
+        "target_qx",
+        "target_qw",
+        "base_qw",
+        "phase_d",
+        "eps_ref",
+        "power_w",
+        "qp_solve_time_us",
+        "status",
+    ] {
         col(&sh, c);
     }
     // 1 s at 2 ms, a row every 10 steps: 50 rows per trial.
     assert_eq!(steps.len(), 2 * 50);
-    let num = |r: &[String], h: &[String], c: &str| -> f64 { r[col(h, c)].parse().unwrap_or_else(|_| panic!("{c} = '{}'", r[col(h, c)])) };
+    let num = |r: &[String], h: &[String], c: &str| -> f64 {
+        r[col(h, c)]
+            .parse()
+            .unwrap_or_else(|_| panic!("{c} = '{}'", r[col(h, c)]))
+    };
     for t in &trials {
         assert_eq!(t[col(&th, "success")], "1", "{t:?}");
         let trial = &t[col(&th, "trial")];
-        let rows: Vec<&Vec<String>> = steps.iter().filter(|r| &r[col(&sh, "trial")] == trial).collect();
+        let rows: Vec<&Vec<String>> = steps
+            .iter()
+            .filter(|r| &r[col(&sh, "trial")] == trial)
+            .collect();
         // The notebook's recomputation: errors averaged over the hold window (t >= 0.5 s),
         // power and nominal deviation over every row.
         let window: Vec<_> = rows.iter().filter(|r| num(r, &sh, "t_s") >= 0.5).collect();
-        let mean = |rs: &[&&Vec<String>], c: &str| rs.iter().map(|r| num(r, &sh, c)).sum::<f64>() / rs.len() as f64;
+        let mean = |rs: &[&&Vec<String>], c: &str| {
+            rs.iter().map(|r| num(r, &sh, c)).sum::<f64>() / rs.len() as f64
+        };
         let all: Vec<&&Vec<String>> = rows.iter().collect();
         for (trial_col, step_col, set) in [
             ("ee_pos_err_m", "ee_pos_err_m", &window),
@@ -150,24 +268,39 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
             ("nominal_dev_m", "nominal_dev_m", &all),
         ] {
             let (a, b) = (num(t, &th, trial_col), mean(set, step_col));
-            assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{trial_col}: trials.csv {a}, from steps.csv {b}");
+            assert!(
+                (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                "{trial_col}: trials.csv {a}, from steps.csv {b}"
+            );
         }
         // Quaternions are unit and spelled out with qw >= 0.
         for r in &rows {
-            let q: Vec<f64> = ["ee_qx", "ee_qy", "ee_qz", "ee_qw"].iter().map(|c| num(r, &sh, c)).collect();
+            let q: Vec<f64> = ["ee_qx", "ee_qy", "ee_qz", "ee_qw"]
+                .iter()
+                .map(|c| num(r, &sh, c))
+                .collect();
             assert!((q.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9 && q[3] >= 0.0);
         }
         // eps_ref falls at the scenario's speed from the first row on.
         let (e0, e1) = (num(rows[0], &sh, "eps_ref"), num(rows[1], &sh, "eps_ref"));
-        assert!(e0 == 0.0 || (e0 - e1 - 0.5 * 0.02).abs() < 1e-12 || e1 == 0.0, "{e0} -> {e1}");
+        assert!(
+            e0 == 0.0 || (e0 - e1 - 0.5 * 0.02).abs() < 1e-12 || e1 == 0.0,
+            "{e0} -> {e1}"
+        );
     }
     let (mh, summary) = table(&read(&out, "summary.csv"));
     assert_eq!(summary.len(), 1);
     assert_eq!(summary[0][col(&mh, "success_rate")], "1");
     let manifest: serde_json::Value = serde_json::from_str(&read(&out, "manifest.json")).unwrap();
     assert_eq!(manifest["scenario"]["name"], "short_points");
-    assert!(manifest["crates"]["clarabel"].as_str().unwrap().starts_with("0.11"));
-    assert!(manifest["wbc_settings"].as_str().unwrap().contains("[solver]"));
+    assert!(manifest["crates"]["clarabel"]
+        .as_str()
+        .unwrap()
+        .starts_with("0.11"));
+    assert!(manifest["wbc_settings"]
+        .as_str()
+        .unwrap()
+        .contains("[solver]"));
     assert!(manifest["git_revision"].as_str().is_some());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -175,9 +308,17 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
 #[test]
 fn unknown_scenarios_controllers_and_files_are_named_with_the_valid_choices() {
     let (ok, _, err) = wqm(&["compare", "--scenario", "fixed_point"]);
-    assert!(!ok && err.contains("fixed_points") && err.contains("random_around") && err.contains("loco_mani"), "{err}");
+    assert!(
+        !ok && err.contains("fixed_points")
+            && err.contains("random_around")
+            && err.contains("loco_mani"),
+        "{err}"
+    );
     let (ok, _, err) = wqm(&["compare", "--controllers", "hqp,mpc"]);
-    assert!(!ok && err.contains("'mpc'") && err.contains("wqp") && err.contains("policy:FILE.onnx"), "{err}");
+    assert!(
+        !ok && err.contains("'mpc'") && err.contains("wqp") && err.contains("policy:FILE.onnx"),
+        "{err}"
+    );
     let (ok, _, err) = wqm(&["compare", "--controllers", "policy:missing.onnx"]);
     assert!(!ok && err.contains("missing.onnx"), "{err}");
     let (ok, _, err) = wqm(&["compare", "--controllers", "wqp,wqp"]);
@@ -186,7 +327,11 @@ fn unknown_scenarios_controllers_and_files_are_named_with_the_valid_choices() {
     assert!(!ok && err.contains("K/N"), "{err}");
     let dir = tmp("badkey");
     let bad = dir.join("bad.toml");
-    std::fs::write(&bad, include_str!("../scenarios/fixed_points.toml").replace("eps_speed", "eps_sped")).unwrap();
+    std::fs::write(
+        &bad,
+        include_str!("../scenarios/fixed_points.toml").replace("eps_speed", "eps_sped"),
+    )
+    .unwrap();
     let (ok, _, err) = wqm(&["compare", "--scenario", &bad.display().to_string()]);
     assert!(!ok && err.contains("eps_sped"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -200,13 +345,27 @@ fn a_controller_that_faults_mid_trial_is_that_trials_failure_and_the_run_goes_on
     // An actor that outputs NaN, with the seed's contract; and the weighted QP beside it.
     let spec = format!("wqp,policy:{fixtures}/nan_actor.onnx@{fixtures}/seed_student.toml");
     let out = dir.join("out");
-    let (ok, _, err) =
-        wqm(&["compare", "--scenario", &scenario, "--controllers", &spec, "--trials", "2", "--no-steps", "--out", &out.display().to_string()]);
+    let (ok, _, err) = wqm(&[
+        "compare",
+        "--scenario",
+        &scenario,
+        "--controllers",
+        &spec,
+        "--trials",
+        "2",
+        "--no-steps",
+        "--out",
+        &out.display().to_string(),
+    ]);
     assert!(ok, "{err}");
     let (h, rows) = table(&read(&out, "trials.csv"));
     assert_eq!(rows.len(), 4);
     for r in &rows {
-        let (name, success, reason) = (&r[col(&h, "controller")], &r[col(&h, "success")], &r[col(&h, "failure_reason")]);
+        let (name, success, reason) = (
+            &r[col(&h, "controller")],
+            &r[col(&h, "success")],
+            &r[col(&h, "failure_reason")],
+        );
         if name == "nan_actor" {
             assert_eq!(success, "0");
             assert!(reason.starts_with("controller_fallback"), "{reason}");
@@ -222,10 +381,20 @@ fn a_controller_that_faults_mid_trial_is_that_trials_failure_and_the_run_goes_on
 fn scenarios_list_and_show_describe_the_library() {
     let (ok, out, err) = wqm(&["scenarios", "list"]);
     assert!(ok, "{err}");
-    for name in ["fixed_points", "spatial_circle", "random_around", "loco_mani", "rough_terrain", "disturbed"] {
+    for name in [
+        "fixed_points",
+        "spatial_circle",
+        "random_around",
+        "loco_mani",
+        "rough_terrain",
+        "disturbed",
+    ] {
         assert!(out.contains(name), "{name} missing from {out}");
     }
-    assert!(out.contains("1000"), "random_around runs 1000 trials by default: {out}");
+    assert!(
+        out.contains("1000"),
+        "random_around runs 1000 trials by default: {out}"
+    );
     let (ok, out, _) = wqm(&["scenarios", "show", "loco_mani"]);
     assert!(ok && out.contains("kind = \"loco_mani\""), "{out}");
 }
