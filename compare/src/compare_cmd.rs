@@ -112,6 +112,9 @@ pub struct Manifest {
     pub timing: bool,
     /// A fallback this long fails the trial, s.
     pub fallback_fail_s: f64,
+    /// Physics steps per QP controller call.
+    #[serde(default = "one")]
+    pub wbc_decimation: usize,
     /// Simulator settings (TOML text).
     pub sim_settings: String,
     /// Whole-body controller settings (TOML text).
@@ -123,6 +126,10 @@ pub struct Manifest {
     /// Directories merged into this one.
     #[serde(default)]
     pub merged_from: Vec<String>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Crate versions recorded in the manifest (from the lock file at build time).
@@ -272,6 +279,7 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         steps: args.options.steps,
         timing: args.options.timing,
         fallback_fail_s: args.options.fallback_fail_s,
+        wbc_decimation: args.options.wbc_decimation,
         sim_settings: toml::to_string(&args.options.sim).context("simulator settings")?,
         wbc_settings: args.options.wbc.to_toml(),
         jobs: args.jobs,
@@ -350,7 +358,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
             && m.timing == first.timing
             && m.sim_settings == first.sim_settings
             && m.wbc_settings == first.wbc_settings
-            && m.fallback_fail_s == first.fallback_fail_s;
+            && m.fallback_fail_s == first.fallback_fail_s
+            && m.wbc_decimation == first.wbc_decimation;
         if !same {
             bail!(
                 "{} is not a shard of the same run as {} (scenario, controllers, seed, trials and settings must match)",

@@ -231,6 +231,8 @@ pub struct RunOptions {
     pub sim: SimSettings,
     /// A fallback lasting this long ends the trial as a failure, s (default 0.1).
     pub fallback_fail_s: f64,
+    /// Physics steps per QP controller call, torques held in between (default 1: 500 Hz).
+    pub wbc_decimation: usize,
 }
 
 impl Default for RunOptions {
@@ -246,6 +248,7 @@ impl Default for RunOptions {
             wbc,
             sim: SimSettings::default(),
             fallback_fail_s: 0.1,
+            wbc_decimation: 1,
         }
     }
 }
@@ -439,7 +442,16 @@ pub fn run_trial(
     let nj = robot.model.joints().len();
     let dt = sim.settings().dt_s;
     let steps = (scenario.duration_s / dt).round() as usize;
-    let fallback_limit = (opts.fallback_fail_s / dt).ceil().max(1.0) as usize;
+    // QP controllers may run every `wbc_decimation` physics steps (torques held in between);
+    // policies are called every step (their PD runs at the physics rate, their network at
+    // their own decimation).
+    let period = match ctrl {
+        Ctrl::Wbc(_) => opts.wbc_decimation.max(1),
+        Ctrl::Policy(_) => 1,
+    };
+    let fallback_limit = (opts.fallback_fail_s / (dt * period as f64)).ceil().max(1.0) as usize;
+    let mut last_solve = None;
+    let mut last_status_ok = true;
     let (mut q, mut v) = sim.state();
     let (mut qm, mut vm) = (q.clone(), v.clone());
     let mut noise_rng = ChaCha8Rng::seed_from_u64(trial.noise_seed);
@@ -512,18 +524,20 @@ pub fn run_trial(
             v: &vm,
             wheel_contact: &contact,
         };
-        let c0 = Instant::now();
-        let status = ctrl.as_controller().control(&m, &command, &mut tau);
-        out.ctrl_wall_s += c0.elapsed().as_secs_f64();
-        let last_solve = ctrl.solve();
-        let fallback = matches!(status, ControlStatus::Fallback(_));
-        metrics.record_control(last_solve.map(|s| s.0), fallback);
-        let last_status_ok = !fallback;
-        match status {
-            ControlStatus::Ok => consecutive_fallbacks = 0,
-            ControlStatus::Fallback(why) => {
-                consecutive_fallbacks += 1;
-                last_reason = why;
+        if k % period == 0 {
+            let c0 = Instant::now();
+            let status = ctrl.as_controller().control(&m, &command, &mut tau);
+            out.ctrl_wall_s += c0.elapsed().as_secs_f64();
+            last_solve = ctrl.solve();
+            let fallback = matches!(status, ControlStatus::Fallback(_));
+            metrics.record_control(last_solve.map(|s| s.0), fallback);
+            last_status_ok = !fallback;
+            match status {
+                ControlStatus::Ok => consecutive_fallbacks = 0,
+                ControlStatus::Fallback(why) => {
+                    consecutive_fallbacks += 1;
+                    last_reason = why;
+                }
             }
         }
         let bad_torque = tau

@@ -398,3 +398,28 @@ fn scenarios_list_and_show_describe_the_library() {
     let (ok, out, _) = wqm(&["scenarios", "show", "loco_mani"]);
     assert!(ok && out.contains("kind = \"loco_mani\""), "{out}");
 }
+
+#[test]
+fn qp_controllers_can_run_below_the_physics_rate_and_policies_keep_theirs() {
+    use wqm_compare::runner::{run_trial, stand_placements, ControllerSpec, RunOptions};
+    use wqm_compare::scenario::Scenario;
+    let robot = wqm_models::Robot::wqm().unwrap();
+    let text = Scenario::builtin_text("fixed_points")
+        .unwrap()
+        .replace("duration_s = 6.0", "duration_s = 0.2")
+        .replace("hold_window_s = 2.0", "hold_window_s = 0.1");
+    let scenario = Scenario::from_toml(&text, "short").unwrap();
+    let (base, ee, _) = stand_placements(&robot).unwrap();
+    let trial = scenario.realise(&robot, &base, &ee, 0, 0).unwrap();
+    let opts = RunOptions { wbc_decimation: 5, ..RunOptions::default() };
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/../policy/tests/fixtures");
+    let policy = format!("policy:{fixtures}/seed_student.onnx@{fixtures}/seed_student.toml");
+    for (spec, calls) in [("wqp", 100 / 5), (policy.as_str(), 100)] {
+        let spec = ControllerSpec::parse(spec).unwrap();
+        let out = run_trial(&robot, &scenario, &trial, &spec, &opts).unwrap();
+        assert!(out.summary.success, "{:?}", out.summary.failure_reason);
+        assert_eq!(out.summary.control_steps, calls, "{}", spec.name());
+        // Logged rows stay at 50 Hz whatever the control rate: 0.2 s -> 10 rows.
+        assert_eq!(out.steps_csv.lines().count(), 10);
+    }
+}

@@ -90,6 +90,9 @@ struct CompareCli {
     /// Whole-body controller settings (TOML; default: the documented defaults).
     #[arg(long)]
     wbc_settings: Option<PathBuf>,
+    /// Physics steps (2 ms) per QP controller call, torques held in between (1: 500 Hz).
+    #[arg(long, default_value_t = 1)]
+    wbc_decimation: usize,
 }
 
 #[derive(Subcommand)]
@@ -206,7 +209,16 @@ fn run(cli: Cli) -> Result<()> {
             let default_run = c.scenario.is_none();
             let scenario = Scenario::load(c.scenario.as_deref().unwrap_or("fixed_points"))?;
             let trials = c.trials.unwrap_or(if default_run { compare_cmd::DEFAULT_TRIALS } else { scenario.trials });
-            let mut options = runner::RunOptions { log_every: c.log_every, steps: !c.no_steps, timing: !c.no_timing, ..Default::default() };
+            if c.wbc_decimation == 0 {
+                anyhow::bail!("--wbc-decimation must be at least 1");
+            }
+            let mut options = runner::RunOptions {
+                log_every: c.log_every,
+                steps: !c.no_steps,
+                timing: !c.no_timing,
+                wbc_decimation: c.wbc_decimation,
+                ..Default::default()
+            };
             if let Some(path) = &c.wbc_settings {
                 options.wbc = wqm_wbc::WbcSettings::from_toml_file(path)?;
             }
