@@ -24,6 +24,7 @@ mod contract;
 mod controller;
 mod fast_elu;
 mod network;
+pub mod rfm;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,177 @@
+//! The Reward Fusion Module against hand-computed values of the seed's equations (Section IV).
+
+use wqm_policy::rfm::*;
+
+const EPS: f64 = 1e-12;
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= EPS * (1.0 + b.abs())
+}
+
+#[test]
+fn every_equation_matches_a_hand_computed_value() {
+    assert!(close(r_ep(0.25, 0.25), (-1.0f64).exp()));
+    assert!(close(r_eo(0.0, 0.5), 1.0));
+    assert!(close(r_eo(0.5, 0.5), 0.36787944117144233));
+    assert!(close(micro_enhance(0.5, 2.0), 0.75));
+    assert!(close(micro_enhance(0.5, 3.0), 0.625));
+    // reg + reg (r_ep* + r_ep r_eo*) = 0.8 + 0.8 (1.2 + 0.6 x 1.5)
+    assert!(close(prioritise(0.8, 1.2, 0.6, 1.5), 2.48));
+    // a1 ||log||_F + a2 d_p with ||log||_F = sqrt(2) x 0.1 rad and a1 = 1/sqrt(2): 0.1 + 2 x 0.05
+    assert!(close(se3_distance(std::f64::consts::SQRT_2 * 0.1, 0.05, std::f64::consts::FRAC_1_SQRT_2, 2.0), 0.2));
+    assert!(close(cumulative_error(1.0, 0.25, 2.0, 20.0), 1.5));
+    assert!(close(cumulative_error(19.5, 0.5, 2.0, 20.0), 20.0), "clipped at 20");
+    assert!(close(r_cb(25.0, 20.0), 20.0) && close(r_cb(3.0, 20.0), 3.0));
+    // |1.0 - 0.5| - 0.3 = 0.2 -> exp(-0.2 / 0.5); inside the release: 1
+    assert!(close(r_dw(1.0, 0.5, 0.3, 0.5), (-0.4f64).exp()));
+    assert!(close(r_dw(1.0, 0.9, 0.3, 0.5), 1.0));
+    assert!(close(r_dw(0.0, 0.5, 0.3, 0.5), (-0.4f64).exp()), "symmetric: ahead of or behind the reference");
+    // 0.99 x (-0.4) - (-0.5)
+    assert!(close(r_pb(0.5, 0.4, 0.99), 0.104));
+    // 0.5 + 0.5 (1.2 + 0.6 x 1.5) + 0.1 - 3 + 1
+    assert!(close(r_mani(0.5, 1.2, 0.6, 1.5, 0.1, 3.0, 1.0), -0.35));
+    // 0.5 + 0.5 x 0.8 - 0.15 x 2
+    assert!(close(r_loco(0.5, 0.8, 0.15, 2.0), 0.6));
+    // 0.75 x 2 + 0.25 x 4 - 1
+    assert!(close(fuse(0.25, 2.0, 4.0, -1.0), 1.5));
+    let s = RfmSettings::default();
+    assert!(close(regularisation_mani(0.0, 0.0, &s), 1.0));
+    assert!(close(regularisation_mani(1.0, 0.5, &s), (-2.0f64).exp()));
+    assert!(close(regularisation_loco(0.05, &s), (-1.0f64).exp()));
+    let b = BasicTerms { action_rate: 2.0, action_smoothness: 3.0, collision: 1.0, alive: 1.0, power: 100.0, torque: 1000.0, torque_rate: 0.5 };
+    // -0.006 - 0.003 - 5 + 2 - 0.033 - 0.04 - 0.05
+    assert!(close(b.weighted(&BasicWeights::default()), -3.132));
+}
+
+#[test]
+fn prioritisation_lets_orientation_count_only_once_position_is_good() {
+    let s = RfmSettings::default();
+    let reward = |d_p: f64, d_theta: f64| {
+        let (ep, eo) = (r_ep(d_p, s.sigma_m), r_eo(d_theta, s.sigma_s));
+        prioritise(1.0, micro_enhance(ep, s.micro_m), ep, micro_enhance(eo, s.micro_m))
+    };
+    // Far away (1 m): the orientation, from 1 rad to exact, is worth almost nothing ...
+    let far = reward(1.0, 0.0) - reward(1.0, 1.0);
+    // ... at the target it is worth most of the position term's range.
+    let near = reward(0.0, 0.0) - reward(0.0, 1.0);
+    assert!(near > 1.0, "{near}");
+    assert!(far < 0.02 * near, "far {far}, near {near}");
+    // The derivative form of the seed: d r / d r_eo = r_ep, d r / d r_ep = 1 + r_eo (reg = 1,
+    // no enhancement).
+    let (ep, eo, h) = (0.3, 0.6, 1e-6);
+    let r = |ep: f64, eo: f64| prioritise(1.0, ep, ep, eo);
+    assert!(((r(ep, eo + h) - r(ep, eo - h)) / (2.0 * h) - ep).abs() < 1e-8);
+    assert!(((r(ep + h, eo) - r(ep - h, eo)) / (2.0 * h) - (1.0 + eo)).abs() < 1e-8);
+    // Regularisation first: with reg = 0 no tracking reward remains.
+    assert_eq!(prioritise(0.0, 2.0, 1.0, 2.0), 0.0);
+}
+
+#[test]
+fn micro_enhancement_steepens_only_near_the_target() {
+    let m = RfmSettings::default().micro_m;
+    let slope = |d: f64, enhanced: bool| {
+        let f = |d: f64| {
+            let r = r_ep(d, 0.25);
+            if enhanced {
+                micro_enhance(r, m)
+            } else {
+                r
+            }
+        };
+        (f(d + 1e-6) - f(d - 1e-6)) / 2e-6
+    };
+    assert!(slope(0.005, true) / slope(0.005, false) > 5.0, "steeper within millimetres");
+    assert!((slope(0.5, true) / slope(0.5, false) - 1.0).abs() < 1e-3, "unchanged at 0.5 m");
+}
+
+fn input<'a>(d_p: f64, eps_ref: f64, action: Option<&'a [f64]>, tau: &'a [f64]) -> RfmInput<'a> {
+    RfmInput {
+        d_p,
+        d_theta_frobenius: 0.0,
+        eps_ref,
+        all_wheels_contact: true,
+        collision: false,
+        alive: true,
+        arm_q: &[0.1, -0.2],
+        arm_q_static: &[0.0, 0.0],
+        action,
+        tau,
+        qdot: &[1.0, 2.0],
+        tau_limit: &[10.0, 20.0],
+        base_angular_velocity_sq: 0.0,
+        projected_gravity_xy_sq: 0.0,
+        nominal_dev_m: 0.0,
+    }
+}
+
+#[test]
+fn a_step_accumulates_the_error_weighted_by_one_minus_d_and_tracks_the_histories() {
+    let arm_span = 0.65;
+    let mut rfm = Rfm::new(RfmSettings::default(), arm_span).unwrap();
+    let d = wqm_models::PhaseVariable::from_arm_span(arm_span);
+    let mut expected_e = 0.0;
+    let actions = [[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]];
+    let taus = [[1.0, 2.0], [3.0, 2.0], [3.0, 6.0]];
+    let mut terms = Vec::new();
+    for k in 0..3 {
+        let eps_ref = 2.0 - 0.5 * k as f64;
+        let t = rfm.step(&input(0.1 * (k + 1) as f64, eps_ref, Some(&actions[k]), &taus[k]));
+        assert!(close(t.d, d.d(eps_ref)));
+        assert!(close(t.eps, 2.0 * 0.1 * (k + 1) as f64));
+        expected_e += (1.0 - d.d(eps_ref)) * t.eps;
+        assert!(close(t.e_cb, expected_e) && close(rfm.cumulative(), expected_e));
+        terms.push(t);
+    }
+    // Action rate from the second step on, smoothness from the third.
+    assert_eq!((terms[0].basic.action_rate, terms[0].basic.action_smoothness), (0.0, 0.0));
+    assert!(close(terms[1].basic.action_rate, 1.0) && terms[1].basic.action_smoothness == 0.0);
+    // a2 - 2 a1 + a0 = [1 - 2 + 0, 2 - 0 + 0]
+    assert!(close(terms[2].basic.action_rate, 4.0) && close(terms[2].basic.action_smoothness, 1.0 + 4.0));
+    // Torque rate |3 - 1| / 10 + 0; power |1 x 1| + |2 x 2|; torque 1 + 4.
+    assert!(close(terms[1].basic.torque_rate, 0.2));
+    assert!(close(terms[0].basic.power, 5.0) && close(terms[0].basic.torque, 5.0));
+    assert!(close(terms[0].r_sa, 0.3));
+    // The potential term rewards progress: eps grew 0.2 -> 0.4, so it is negative.
+    assert!(close(terms[1].r_pb, 0.99 * -0.4 + 0.2));
+    // The fused reward is the seed's formula of its own terms.
+    for t in &terms {
+        assert!(close(t.total, fuse(t.d, t.r_mani, t.r_loco, t.r_basic)));
+    }
+    // A reset forgets the cumulative error and the histories.
+    rfm.reset();
+    let t = rfm.step(&input(0.1, 2.0, Some(&actions[2]), &taus[2]));
+    assert!(close(t.e_cb, (1.0 - d.d(2.0)) * 0.2) && t.basic.action_rate == 0.0 && t.basic.torque_rate == 0.0 && t.r_pb == 0.0);
+}
+
+#[test]
+fn the_seeds_ablations_change_only_what_they_name() {
+    let tau = [1.0, 2.0];
+    let run = |fusion: Fusion| {
+        let mut rfm = Rfm::new(RfmSettings { fusion, ..RfmSettings::default() }, 0.65).unwrap();
+        rfm.step(&input(0.2, 0.5, None, &tau))
+    };
+    let full = run(Fusion::Rfm);
+    let no_fusion = run(Fusion::seed("no_loco_mani_fusion").unwrap());
+    assert!(close(no_fusion.total, 1.2 * full.r_mani + 0.4 * full.r_loco + full.r_basic));
+    let no_rp = run(Fusion::seed("no_prioritisation").unwrap());
+    let w = [2.0, 3.0, 3.0, -0.6, 3.0, 1.5];
+    let expected = w[0] * full.r_ep_star + w[1] * full.r_eo_star + w[2] * full.r_pb + w[3] * full.r_cb + w[4] * full.reg_mani + w[5] * full.r_ac;
+    assert!(close(no_rp.r_mani, expected));
+    let no_enh = run(Fusion::NoEnhancement);
+    let m = full.reg_mani;
+    assert!(close(no_enh.r_mani, m + m * (2.0 * full.r_ep + 2.0 * full.r_ep * full.r_eo) + full.r_pb + full.r_ac));
+    let no_rfm = run(Fusion::seed("no_rfm").unwrap());
+    let r_mani = full.reg_mani + 2.0 * full.r_ep + 3.0 * full.r_eo + 3.0 * full.r_pb + full.r_ac;
+    assert!(close(no_rfm.r_mani, r_mani) && close(no_rfm.total, 1.2 * r_mani + 0.5 * full.r_loco + full.r_basic));
+    assert!(Fusion::seed("no_such").is_none());
+}
+
+#[test]
+fn settings_from_toml_refuse_unknown_keys_and_bad_values() {
+    let s: RfmSettings = toml::from_str("micro_m = 4.0\n[fusion]\nkind = \"no_loco_mani_fusion\"\nweights = [1.2, 0.4, 1.0]\n").unwrap();
+    assert_eq!(s.micro_m, 4.0);
+    assert!(toml::from_str::<RfmSettings>("micro = 4.0").is_err());
+    let bad = RfmSettings { micro_m: 1.0, ..RfmSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("micro_m"));
+    assert!(Rfm::new(RfmSettings { sigma_m: 0.0, ..RfmSettings::default() }, 0.65).unwrap_err().contains("sigma_m"));
+}
