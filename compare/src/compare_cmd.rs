@@ -119,6 +119,9 @@ pub struct Manifest {
     pub sim_settings: String,
     /// Whole-body controller settings (TOML text).
     pub wbc_settings: String,
+    /// RFM settings of the reward score (TOML text).
+    #[serde(default)]
+    pub rfm_settings: String,
     /// Worker threads used (does not change results).
     pub jobs: usize,
     /// Wall time of the run, s (absent without timing).
@@ -282,6 +285,7 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         wbc_decimation: args.options.wbc_decimation,
         sim_settings: toml::to_string(&args.options.sim).context("simulator settings")?,
         wbc_settings: args.options.wbc.to_toml(),
+        rfm_settings: toml::to_string(&args.options.rfm).context("RFM settings")?,
         jobs: args.jobs,
         wall_s: args.options.timing.then_some(wall_s),
         merged_from: vec![],
@@ -358,6 +362,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
             && m.timing == first.timing
             && m.sim_settings == first.sim_settings
             && m.wbc_settings == first.wbc_settings
+            && m.rfm_settings == first.rfm_settings
             && m.fallback_fail_s == first.fallback_fail_s
             && m.wbc_decimation == first.wbc_decimation;
         if !same {

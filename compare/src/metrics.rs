@@ -120,6 +120,9 @@ pub struct TrialSummary {
     pub control_steps: usize,
     /// Sampled steps in the trial.
     pub steps: usize,
+    /// Sum of the RFM reward over the sampled steps (the seed's reward as a score for every
+    /// controller; see `wqm_policy::rfm`).
+    pub rfm_return: f64,
 }
 
 /// Accumulates one trial.
@@ -146,6 +149,7 @@ pub struct TrialMetrics {
     solve_n: usize,
     fallbacks: usize,
     controls: usize,
+    rfm_return: f64,
     failure: Option<String>,
 }
 
@@ -175,6 +179,7 @@ impl TrialMetrics {
             solve_n: 0,
             fallbacks: 0,
             controls: 0,
+            rfm_return: 0.0,
             failure: None,
         }
     }
@@ -185,6 +190,11 @@ impl TrialMetrics {
         self.all_reached &= self.segment_reached;
         self.segment_reached = false;
         self.segment_start_s = t_s;
+    }
+
+    /// Adds the RFM reward of a sampled step.
+    pub fn add_reward(&mut self, r: f64) {
+        self.rfm_return += r;
     }
 
     /// One controller call: its QP solve time, s (`None` without a QP), and whether it fell back.
@@ -281,6 +291,7 @@ impl TrialMetrics {
             fallback_steps: self.fallbacks,
             control_steps: self.controls,
             steps: self.steps,
+            rfm_return: self.rfm_return,
         }
     }
 }
@@ -320,6 +331,8 @@ pub struct Summary {
     pub qp_solve_max_us: Option<f64>,
     /// Controller calls that fell back, over every trial.
     pub fallback_steps: usize,
+    /// Mean RFM return over the successful trials.
+    pub rfm_return: f64,
 }
 
 /// Aggregates trials as the seed does: failures count toward the success rate only.
@@ -385,6 +398,7 @@ pub fn summarize(trials: &[TrialSummary]) -> Summary {
             .filter_map(|t| t.qp_solve_max_us)
             .reduce(f64::max),
         fallback_steps: trials.iter().map(|t| t.fallback_steps).sum(),
+        rfm_return: mean(&|t| t.rfm_return),
     }
 }
 

@@ -33,6 +33,7 @@ pub const TRIAL_COLUMNS: &[&str] = &[
     "qp_solve_max_us",
     "fallback_steps",
     "control_steps",
+    "rfm_return",
     "payload_kg",
     "friction_factor",
     "pushes",
@@ -60,6 +61,7 @@ pub const SUMMARY_COLUMNS: &[&str] = &[
     "qp_solve_mean_us",
     "qp_solve_max_us",
     "fallback_steps",
+    "rfm_return",
 ];
 
 fn num(x: f64) -> String {
@@ -151,12 +153,13 @@ impl TrialRow {
         }
         let _ = write!(
             r,
-            ",{},{},{},{},{},{},{},{},{},{}",
+            ",{},{},{},{},{},{},{},{},{},{},{}",
             opt(s.time_to_reach_s),
             opt(s.qp_solve_mean_us),
             opt(s.qp_solve_max_us),
             s.fallback_steps,
             s.control_steps,
+            num(s.rfm_return),
             num(self.payload_kg),
             num(self.friction_factor),
             self.pushes,
@@ -229,6 +232,7 @@ impl TrialRow {
                 fallback_steps: u("fallback_steps")? as usize,
                 control_steps: u("control_steps")? as usize,
                 steps: 0,
+                rfm_return: f("rfm_return")?,
             },
             failure_t_s: o("failure_t_s")?,
             payload_kg: f("payload_kg")?,
@@ -312,10 +316,11 @@ pub fn summary_csv(s: &[(String, String, Summary)]) -> String {
         }
         let _ = writeln!(
             out,
-            ",{},{},{}",
+            ",{},{},{},{}",
             opt(m.qp_solve_mean_us),
             opt(m.qp_solve_max_us),
-            m.fallback_steps
+            m.fallback_steps,
+            num(m.rfm_return)
         );
     }
     out
@@ -333,8 +338,8 @@ pub fn summary_md(scenario: &str, s: &[(String, String, Summary)]) -> String {
     let mut out = format!(
         "Scenario `{scenario}`. Failed trials count toward the success rate only (the seed's rule); errors are means over each trial's hold window.\n\n"
     );
-    out.push_str("| controller | trials | success (%) ↑ | reached (%) ↑ | d_p (m) ↓ | d_θ (rad) ↓ | ‖log(R*Rᵀ)‖_F ↓ | SE(3) ↓ | power (W) ↓ | joint acc (rad/s²) ↓ | nominal dev (m) ↓ | time to reach (s) ↓ | QP solve mean / max (µs) ↓ |\n");
-    out.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    out.push_str("| controller | trials | success (%) ↑ | reached (%) ↑ | d_p (m) ↓ | d_θ (rad) ↓ | ‖log(R*Rᵀ)‖_F ↓ | SE(3) ↓ | power (W) ↓ | joint acc (rad/s²) ↓ | nominal dev (m) ↓ | time to reach (s) ↓ | RFM return ↑ | QP solve mean / max (µs) ↓ |\n");
+    out.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for (c, _, m) in s {
         let qp = match (m.qp_solve_mean_us, m.qp_solve_max_us) {
             (Some(a), Some(b)) => format!("{a:.0} / {b:.0}"),
@@ -342,7 +347,7 @@ pub fn summary_md(scenario: &str, s: &[(String, String, Summary)]) -> String {
         };
         let _ = writeln!(
             out,
-            "| {c} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {qp} |",
+            "| {c} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {qp} |",
             m.trials,
             f(100.0 * m.success_rate, 1),
             f(100.0 * m.reached_rate, 1),
@@ -354,6 +359,7 @@ pub fn summary_md(scenario: &str, s: &[(String, String, Summary)]) -> String {
             f(m.avg_joint_acc_rad_s2, 1),
             f(m.nominal_dev_m, 3),
             f(m.time_to_reach_s, 2),
+            f(m.rfm_return, 1),
         );
     }
     out

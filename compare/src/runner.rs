@@ -22,6 +22,7 @@ use wqm_models::{
     ControlStatus, Controller, Data, EeCommand, EpsRefSchedule, Measurement, PhaseVariable, Robot,
     SE3,
 };
+use wqm_policy::rfm::{Rfm, RfmInput, RfmSettings};
 use wqm_policy::{Contract, Network, PolicyController};
 use wqm_sim::{Sim, SimSettings};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
@@ -233,6 +234,8 @@ pub struct RunOptions {
     pub fallback_fail_s: f64,
     /// Physics steps per QP controller call, torques held in between (default 1: 500 Hz).
     pub wbc_decimation: usize,
+    /// The RFM reward every controller is scored with (at each logged step).
+    pub rfm: RfmSettings,
 }
 
 impl Default for RunOptions {
@@ -249,6 +252,7 @@ impl Default for RunOptions {
             sim: SimSettings::default(),
             fallback_fail_s: 0.1,
             wbc_decimation: 1,
+            rfm: RfmSettings::default(),
         }
     }
 }
@@ -318,6 +322,8 @@ pub const STEP_COLUMNS: &[&str] = &[
     "eps_ref",
     "power_w",
     "nominal_dev_m",
+    "rfm_reward",
+    "rfm_e_cb",
     "target_index",
     "qp_solve_time_us",
     "qp_iterations",
@@ -452,6 +458,13 @@ pub fn run_trial(
     let fallback_limit = (opts.fallback_fail_s / (dt * period as f64)).ceil().max(1.0) as usize;
     let mut last_solve = None;
     let mut last_status_ok = true;
+    let mut rfm = Rfm::new(opts.rfm.clone(), robot.spec.arm_span_m).map_err(anyhow::Error::msg)?;
+    let arm_static: Vec<f64> = {
+        let stow = robot.pose_q("stow")?;
+        robot.ids.arm.iter().map(|&j| stow[robot.model.joints()[j].idx_q]).collect()
+    };
+    let mut arm_q = vec![0.0; arm_static.len()];
+    let tau_limit: Vec<f64> = robot.model.joints().iter().map(|j| j.limits.effort).collect();
     let (mut q, mut v) = sim.state();
     let (mut qm, mut vm) = (q.clone(), v.clone());
     let mut noise_rng = ChaCha8Rng::seed_from_u64(trial.noise_seed);
@@ -513,6 +526,7 @@ pub fn run_trial(
             segment_start = t;
             schedule.eps_0 = se3_distance(&target, &sim.readout().world_from_ee);
             metrics.start_segment(t);
+            rfm.reset();
         }
         let command = EeCommand {
             world_from_target: target,
@@ -581,6 +595,31 @@ pub fn run_trial(
             metrics.push(&sample);
             let e = PoseError::between(&target, &r.world_from_ee);
             out.series.push((t_log, e.position_m, e.angle_rad));
+            let dev: f64 = wheel_xy.iter().zip(&nominal_xy).map(|(p, n)| (p - n).norm()).sum();
+            for (a, &j) in arm_q.iter_mut().zip(&robot.ids.arm) {
+                *a = r.q[robot.model.joints()[j].idx_q];
+            }
+            let reward = rfm.step(&RfmInput {
+                d_p: e.position_m,
+                d_theta_frobenius: e.frobenius,
+                eps_ref: command.eps_ref,
+                all_wheels_contact: r.wheel_contact.iter().all(|c| *c),
+                collision: r.base_collision || r.ee_collision,
+                alive: failure.is_none(),
+                arm_q: &arm_q,
+                arm_q_static: &arm_static,
+                action: match &ctrl {
+                    Ctrl::Policy(p) => Some(p.last_action()),
+                    Ctrl::Wbc(_) => None,
+                },
+                tau: &r.tau_nm,
+                qdot: qdot.as_slice(),
+                tau_limit: &tau_limit,
+                base_angular_velocity_sq: r.base_angular_velocity.norm_squared(),
+                projected_gravity_xy_sq: r.projected_gravity.x.powi(2) + r.projected_gravity.y.powi(2),
+                nominal_dev_m: dev,
+            });
+            metrics.add_reward(reward.total);
             if opts.steps {
                 let power: f64 = r
                     .tau_nm
@@ -624,9 +663,11 @@ pub fn run_trial(
                 }
                 let _ = write!(
                     row,
-                    ",{},{},{power},{dev},{segment}",
+                    ",{},{},{power},{dev},{},{},{segment}",
                     phase.d(command.eps_ref),
-                    command.eps_ref
+                    command.eps_ref,
+                    reward.total,
+                    reward.e_cb
                 );
                 match last_solve {
                     Some((st, it, ss)) => {

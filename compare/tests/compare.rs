@@ -273,6 +273,10 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
                 "{trial_col}: trials.csv {a}, from steps.csv {b}"
             );
         }
+        // The RFM return is the sum of the per-step rewards.
+        let sum: f64 = rows.iter().map(|r| num(r, &sh, "rfm_reward")).sum();
+        let ret = num(t, &th, "rfm_return");
+        assert!((ret - sum).abs() <= 1e-9 * (1.0 + sum.abs()), "rfm_return {ret}, sum of rfm_reward {sum}");
         // Quaternions are unit and spelled out with qw >= 0.
         for r in &rows {
             let q: Vec<f64> = ["ee_qx", "ee_qy", "ee_qz", "ee_qw"]

@@ -180,6 +180,12 @@ impl PolicyController {
         &self.contract
     }
 
+    /// The last action `a_t` (policy joint order, clipped, before scaling): what the seed's
+    /// action-rate and smoothness terms see.
+    pub fn last_action(&self) -> &[f64] {
+        &self.last_action
+    }
+
     /// The last observation fed to the network.
     pub fn observation(&self) -> &[f32] {
         &self.obs
