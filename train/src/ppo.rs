@@ -57,7 +57,7 @@ impl Default for PpoSettings {
 /// see [`bootstrap_timeouts`]); `last_values` are `V` after the last step.
 pub fn gae(rewards: &[f64], values: &[f64], dones: &[bool], last_values: &[f64], gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
     let n = last_values.len();
-    let steps = if n == 0 { 0 } else { rewards.len() / n };
+    let steps = rewards.len().checked_div(n).unwrap_or(0);
     let mut adv = vec![0.0; rewards.len()];
     let mut next_adv = vec![0.0; n];
     for t in (0..steps).rev() {
