@@ -26,7 +26,7 @@ fn benches(c: &mut Criterion) {
     for spec in ["wqp", "hqp", policy.as_str()] {
         let spec = ControllerSpec::parse(spec).expect("spec");
         g.bench_function(spec.name(), |b| {
-            b.iter(|| black_box(run_trial(&robot, &scenario, &trial, &spec, &opts).expect("trial").summary.steps))
+            b.iter(|| black_box(run_trial(&robot, &scenario, &trial, &spec, &opts).expect("trial").row.summary.steps))
         });
     }
     g.finish();

@@ -247,16 +247,12 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
             if let Some(w) = steps.as_mut() {
                 w.write_all(o.steps_csv.as_bytes())?;
             }
-            if o.summary.success {
-                curves.add(&o.controller, &o.series);
+            if o.row.summary.success {
+                curves.add(&o.row.controller, &o.series);
             }
             sim_s += o.sim_wall_s;
             ctrl_s += o.ctrl_wall_s;
-            rows.push(TrialRow::from_output(
-                &o,
-                &args.scenario.name,
-                args.options.timing,
-            ));
+            rows.push(o.row);
         }
     }
     bar.finish_and_clear();

@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use anyhow::{bail, Context, Result};
 
 use crate::metrics::{summarize, Summary, TrialSummary};
-use crate::runner::{clean_cell, TrialOutput};
+use crate::runner::clean_cell;
 
 /// Columns of `trials.csv`.
 pub const TRIAL_COLUMNS: &[&str] = &[
@@ -104,23 +104,6 @@ pub struct TrialRow {
 }
 
 impl TrialRow {
-    /// The row of a trial's output.
-    pub fn from_output(o: &TrialOutput, scenario: &str, timing: bool) -> Self {
-        Self {
-            controller: o.controller.clone(),
-            scenario: scenario.to_string(),
-            trial: o.trial,
-            seed: o.seed,
-            summary: o.summary.clone(),
-            failure_t_s: o.failure_t_s,
-            payload_kg: o.payload_kg,
-            friction_factor: o.friction_factor,
-            pushes: o.pushes,
-            sim_wall_s: timing.then_some(o.sim_wall_s),
-            ctrl_wall_s: timing.then_some(o.ctrl_wall_s),
-        }
-    }
-
     /// The CSV line (no line break).
     pub fn to_csv(&self) -> String {
         let s = &self.summary;

@@ -27,7 +27,8 @@ use wqm_policy::{Contract, Network, PolicyController};
 use wqm_sim::{Sim, SimSettings};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
 
-use crate::metrics::{PoseError, StepSample, TrialMetrics, TrialSummary};
+use crate::metrics::{PoseError, StepSample, TrialMetrics};
+use crate::output::TrialRow;
 use crate::scenario::{Scenario, Trial};
 
 /// The controllers `wqm compare` knows, as written on the command line.
@@ -260,22 +261,8 @@ impl Default for RunOptions {
 /// What one trial of one controller produced.
 #[derive(Clone, Debug)]
 pub struct TrialOutput {
-    /// Controller name.
-    pub controller: String,
-    /// The trial.
-    pub trial: u64,
-    /// Base seed.
-    pub seed: u64,
-    /// Its metrics.
-    pub summary: TrialSummary,
-    /// Time of the failure, s.
-    pub failure_t_s: Option<f64>,
-    /// Payload of the trial, kg.
-    pub payload_kg: f64,
-    /// Ground friction factor of the trial.
-    pub friction_factor: f64,
-    /// Pushes of the trial.
-    pub pushes: usize,
+    /// Its row of `trials.csv` (wall times filled only with timing on).
+    pub row: TrialRow,
     /// Its `steps.csv` rows (empty when not logged).
     pub steps_csv: String,
     /// `(t, d_p, d_theta)` at every logged step (for the plots).
@@ -403,14 +390,19 @@ pub fn run_trial(
 ) -> Result<TrialOutput> {
     let name = spec.name().to_string();
     let mut out = TrialOutput {
-        controller: name.clone(),
-        trial: trial.trial,
-        seed: trial.seed,
-        summary: TrialMetrics::new(0.0, vec![]).finish(),
-        failure_t_s: None,
-        payload_kg: trial.payload_kg,
-        friction_factor: trial.friction_factor,
-        pushes: trial.pushes.len(),
+        row: TrialRow {
+            controller: name.clone(),
+            scenario: scenario.name.clone(),
+            trial: trial.trial,
+            seed: trial.seed,
+            summary: TrialMetrics::new(0.0, vec![]).finish(),
+            failure_t_s: None,
+            payload_kg: trial.payload_kg,
+            friction_factor: trial.friction_factor,
+            pushes: trial.pushes.len(),
+            sim_wall_s: None,
+            ctrl_wall_s: None,
+        },
         steps_csv: String::new(),
         series: Vec::new(),
         sim_wall_s: 0.0,
@@ -439,8 +431,8 @@ pub fn run_trial(
         Ok(c) => c,
         Err(e) => {
             metrics.fail(clean_cell(&format!("controller_error: {e:#}")));
-            out.failure_t_s = Some(0.0);
-            out.summary = metrics.finish();
+            out.row.failure_t_s = Some(0.0);
+            out.row.summary = metrics.finish();
             return Ok(out);
         }
     };
@@ -564,12 +556,12 @@ pub fn run_trial(
                 tau[i],
                 robot.model.joints()[i].name
             ));
-            out.failure_t_s = Some(t);
+            out.row.failure_t_s = Some(t);
             break;
         }
         if consecutive_fallbacks >= fallback_limit {
             metrics.fail(clean_cell(&format!("controller_fallback: {last_reason}")));
-            out.failure_t_s = Some(t);
+            out.row.failure_t_s = Some(t);
             break;
         }
         let s0 = Instant::now();
@@ -685,14 +677,17 @@ pub fn run_trial(
         }
         if let Some(f) = failure {
             metrics.fail(failure_name(f));
-            out.failure_t_s = Some(((k + 1) as f64 * dt * 1e6).round() / 1e6);
+            out.row.failure_t_s = Some(((k + 1) as f64 * dt * 1e6).round() / 1e6);
             break;
         }
     }
-    out.summary = metrics.finish();
-    if !opts.timing {
-        out.summary.qp_solve_mean_us = None;
-        out.summary.qp_solve_max_us = None;
+    out.row.summary = metrics.finish();
+    if opts.timing {
+        out.row.sim_wall_s = Some(out.sim_wall_s);
+        out.row.ctrl_wall_s = Some(out.ctrl_wall_s);
+    } else {
+        out.row.summary.qp_solve_mean_us = None;
+        out.row.summary.qp_solve_max_us = None;
     }
     Ok(out)
 }

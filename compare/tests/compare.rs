@@ -421,8 +421,8 @@ fn qp_controllers_can_run_below_the_physics_rate_and_policies_keep_theirs() {
     for (spec, calls) in [("wqp", 100 / 5), (policy.as_str(), 100)] {
         let spec = ControllerSpec::parse(spec).unwrap();
         let out = run_trial(&robot, &scenario, &trial, &spec, &opts).unwrap();
-        assert!(out.summary.success, "{:?}", out.summary.failure_reason);
-        assert_eq!(out.summary.control_steps, calls, "{}", spec.name());
+        assert!(out.row.summary.success, "{:?}", out.row.summary.failure_reason);
+        assert_eq!(out.row.summary.control_steps, calls, "{}", spec.name());
         // Logged rows stay at 50 Hz whatever the control rate: 0.2 s -> 10 rows.
         assert_eq!(out.steps_csv.lines().count(), 10);
     }
