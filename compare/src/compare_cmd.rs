@@ -18,7 +18,7 @@ use wqm_models::Robot;
 use crate::output::{read_trials, summaries, summary_csv, summary_md, trials_csv, TrialRow};
 use crate::plots::{self, ErrorCurves};
 use crate::runner::{
-    run_trial, stand_placements, ControllerSpec, RunOptions, TrialOutput, STEP_COLUMNS,
+    run_trial, stand_placements, state_columns, ControllerSpec, RunOptions, TrialOutput, STEP_COLUMNS,
 };
 use crate::scenario::Scenario;
 
@@ -108,6 +108,9 @@ pub struct Manifest {
     pub log_every: usize,
     /// Whether `steps.csv` was written.
     pub steps: bool,
+    /// Whether `states.csv` was written.
+    #[serde(default)]
+    pub states: bool,
     /// Whether wall-clock columns were written.
     pub timing: bool,
     /// A fallback this long fails the trial, s.
@@ -223,6 +226,13 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
     } else {
         None
     };
+    let mut states = if args.options.states {
+        let mut w = create(&args.out, "states.csv")?;
+        writeln!(w, "{}", state_columns(robot).join(","))?;
+        Some(w)
+    } else {
+        None
+    };
     let mut rows = Vec::with_capacity(jobs.len());
     let mut curves = ErrorCurves::default();
     let (mut sim_s, mut ctrl_s) = (0.0, 0.0);
@@ -247,6 +257,9 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
             if let Some(w) = steps.as_mut() {
                 w.write_all(o.steps_csv.as_bytes())?;
             }
+            if let Some(w) = states.as_mut() {
+                w.write_all(o.states_csv.as_bytes())?;
+            }
             if o.row.summary.success {
                 curves.add(&o.row.controller, &o.series);
             }
@@ -256,8 +269,8 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         }
     }
     bar.finish_and_clear();
-    if let Some(mut w) = steps {
-        w.flush()?;
+    for w in [steps, states].into_iter().flatten() {
+        w.into_inner().map_err(|e| e.into_error()).context("writing steps.csv / states.csv")?;
     }
     let wall_s = start.elapsed().as_secs_f64();
     let manifest = Manifest {
@@ -276,6 +289,7 @@ pub fn compare(robot: &Robot, args: &CompareArgs) -> Result<CompareResult> {
         trial_range: (range.start, range.end),
         log_every: args.options.log_every,
         steps: args.options.steps,
+        states: args.options.states,
         timing: args.options.timing,
         fallback_fail_s: args.options.fallback_fail_s,
         wbc_decimation: args.options.wbc_decimation,
@@ -336,6 +350,33 @@ fn read_manifest(dir: &Path) -> Result<Manifest> {
         .with_context(|| format!("{} is not a wqm compare manifest", path.display()))
 }
 
+/// Writes `out/name`: the header, then every shard's rows in order (each shard's header
+/// checked); `each` sees every shard's text.
+fn concat_csv(
+    parts: &[(PathBuf, Manifest)],
+    out: &Path,
+    name: &str,
+    header: &str,
+    mut each: impl FnMut(&Path, &str) -> Result<()>,
+) -> Result<()> {
+    let mut w = create(out, name)?;
+    writeln!(w, "{header}")?;
+    for (dir, _) in parts {
+        let path = dir.join(name);
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let mut lines = text.split_inclusive('\n');
+        if lines.next().map(str::trim_end) != Some(header) {
+            bail!("{}: header is not the {name} header", path.display());
+        }
+        for l in lines {
+            w.write_all(l.as_bytes())?;
+        }
+        each(&path, &text)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
 /// Joins the output directories of the shards of one run into `out`; returns `summary.md`.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
     if dirs.is_empty() {
@@ -355,6 +396,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
             && m.trials == first.trials
             && m.log_every == first.log_every
             && m.steps == first.steps
+            && m.states == first.states
             && m.timing == first.timing
             && m.sim_settings == first.sim_settings
             && m.wbc_settings == first.wbc_settings
@@ -393,31 +435,21 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<String> {
     }
     let mut curves = None;
     if first.steps {
-        let mut w = create(out, "steps.csv")?;
         let ok: Vec<(String, u64)> = rows
             .iter()
             .filter(|r| r.summary.success)
             .map(|r| (r.controller.clone(), r.trial))
             .collect();
         let mut c = ErrorCurves::default();
-        writeln!(w, "{}", STEP_COLUMNS.join(","))?;
-        for (dir, _) in &parts {
-            let path = dir.join("steps.csv");
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let mut lines = text.split_inclusive('\n');
-            if lines.next().map(str::trim_end) != Some(STEP_COLUMNS.join(",").as_str()) {
-                bail!("{}: header is not the steps.csv header", path.display());
-            }
-            for l in lines {
-                w.write_all(l.as_bytes())?;
-            }
-            // Shards hold distinct trials in order: the sums add up as in the unsharded run.
-            c.add_steps_csv(&text, &ok)
-                .with_context(|| format!("{}", path.display()))?;
-        }
-        w.flush()?;
+        // Shards hold distinct trials in order: the sums add up as in the unsharded run.
+        concat_csv(&parts, out, "steps.csv", &STEP_COLUMNS.join(","), |path, text| {
+            c.add_steps_csv(text, &ok).with_context(|| format!("{}", path.display()))
+        })?;
         curves = Some(c);
+    }
+    if first.states {
+        let robot = Robot::wqm()?;
+        concat_csv(&parts, out, "states.csv", &state_columns(&robot).join(","), |_, _| Ok(()))?;
     }
     let manifest = Manifest {
         shard: Shard { index: 1, count: 1 },

@@ -17,6 +17,8 @@ pub mod metrics;
 pub mod model_cmd;
 pub mod output;
 pub mod plots;
+#[cfg(feature = "viz")]
+pub mod replay;
 pub mod policy_cmd;
 pub mod runner;
 pub mod scenario;

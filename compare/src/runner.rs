@@ -224,6 +224,9 @@ pub struct RunOptions {
     pub log_every: usize,
     /// Write `steps.csv` rows (default true).
     pub steps: bool,
+    /// Write `states.csv` rows: configuration, torques and wheel normal forces at every logged
+    /// step, what a replay draws (default false).
+    pub states: bool,
     /// Write wall-clock columns (solve times, wall seconds); off, they are empty and the files
     /// are byte-identical from run to run.
     pub timing: bool,
@@ -248,6 +251,7 @@ impl Default for RunOptions {
         Self {
             log_every: 10,
             steps: true,
+            states: false,
             timing: true,
             wbc,
             sim: SimSettings::default(),
@@ -265,6 +269,8 @@ pub struct TrialOutput {
     pub row: TrialRow,
     /// Its `steps.csv` rows (empty when not logged).
     pub steps_csv: String,
+    /// Its `states.csv` rows (empty unless `RunOptions::states`).
+    pub states_csv: String,
     /// `(t, d_p, d_theta)` at every logged step (for the plots).
     pub series: Vec<(f64, f64, f64)>,
     /// Wall time in the simulator, s.
@@ -317,6 +323,18 @@ pub const STEP_COLUMNS: &[&str] = &[
     "solver_status",
     "status",
 ];
+
+/// Columns of `states.csv`: what a replay needs, one row per logged step.
+pub fn state_columns(robot: &Robot) -> Vec<String> {
+    let mut h: Vec<String> = ["controller", "scenario", "trial", "seed", "t_s", "base_x_m", "base_y_m", "base_z_m", "base_qx", "base_qy", "base_qz", "base_qw"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    h.extend(robot.model.joints().iter().map(|j| format!("q_{}_rad", j.name)));
+    h.extend(robot.model.joints().iter().map(|j| format!("tau_{}_nm", j.name)));
+    h.extend(robot.ids.wheel_centers.iter().map(|&f| format!("fz_{}_n", robot.model.frames()[f].name)));
+    h
+}
 
 /// Quaternion `[qx, qy, qz, qw]` with `qw >= 0` (one of the two signs, always the same).
 fn quat(r: &SE3) -> [f64; 4] {
@@ -404,6 +422,7 @@ pub fn run_trial(
             ctrl_wall_s: None,
         },
         steps_csv: String::new(),
+        states_csv: String::new(),
         series: Vec::new(),
         sim_wall_s: 0.0,
         ctrl_wall_s: 0.0,
@@ -612,6 +631,17 @@ pub fn run_trial(
                 nominal_dev_m: dev,
             });
             metrics.add_reward(reward.total);
+            if opts.states {
+                let row = &mut out.states_csv;
+                let _ = write!(row, "{name},{},{},{},{t_log}", scenario.name, trial.trial, trial.seed);
+                for x in r.q.iter().chain(r.tau_nm.iter()) {
+                    let _ = write!(row, ",{x}");
+                }
+                for f in &r.wheel_normal_force_n {
+                    let _ = write!(row, ",{}", f.z);
+                }
+                row.push('\n');
+            }
             if opts.steps {
                 let power: f64 = r
                     .tau_nm

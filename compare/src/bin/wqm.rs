@@ -24,6 +24,18 @@ enum Command {
     /// seed's metrics. Without arguments: a short embedded comparison (a few fixed points, every
     /// bundled controller) that prints the summary table.
     Compare(CompareCli),
+    /// Write the rerun recording of one trial of a comparison run with `--record` (every
+    /// controller of the trial in one recording, drawn from the logged states).
+    Replay {
+        /// The comparison's output directory.
+        dir: PathBuf,
+        /// Trial index.
+        #[arg(long)]
+        trial: u64,
+        /// Recording to write (default DIR/replay/trial_<K>.rrd).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Join the output directories of `wqm compare --shard K/N` runs into one.
     Merge {
         /// The shard directories (any order).
@@ -93,6 +105,10 @@ struct CompareCli {
     /// Physics steps (2 ms) per QP controller call, torques held in between (1: 500 Hz).
     #[arg(long, default_value_t = 1)]
     wbc_decimation: usize,
+    /// Also write states.csv (configuration, torques, wheel forces per logged step) and a rerun
+    /// recording per trial in DIR/replay/ (needs the `viz` feature).
+    #[arg(long)]
+    record: bool,
 }
 
 #[derive(Subcommand)]
@@ -217,8 +233,12 @@ fn run(cli: Cli) -> Result<()> {
                 steps: !c.no_steps,
                 timing: !c.no_timing,
                 wbc_decimation: c.wbc_decimation,
+                states: c.record,
                 ..Default::default()
             };
+            if c.record && !cfg!(feature = "viz") {
+                anyhow::bail!("--record needs the viz feature: cargo run --release -p wqm-compare --features viz --bin wqm -- compare --record ...");
+            }
             if let Some(path) = &c.wbc_settings {
                 options.wbc = wqm_wbc::WbcSettings::from_toml_file(path)?;
             }
@@ -236,6 +256,15 @@ fn run(cli: Cli) -> Result<()> {
             };
             let r = compare_cmd::compare(&robot, &args)?;
             print!("{}", r.summary_md);
+            #[cfg(feature = "viz")]
+            if c.record {
+                let dir = c.out.join("replay");
+                std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+                for t in args.shard.range(trials) {
+                    wqm_compare::replay::record(&robot, &c.out, t as u64, &dir.join(format!("trial_{t}.rrd")))?;
+                }
+                eprintln!("recordings in {} (open one with `rerun FILE.rrd`)", dir.display());
+            }
             eprintln!(
                 "{} trials x {} controllers in {:.1} s wall ({} threads); summed over jobs: simulator {:.1} s, controllers {:.1} s; files in {}",
                 args.shard.range(trials).len(),
@@ -246,6 +275,32 @@ fn run(cli: Cli) -> Result<()> {
                 r.ctrl_s,
                 c.out.display()
             );
+        }
+        Command::Replay { dir, trial, out } => {
+            #[cfg(feature = "viz")]
+            {
+                let robot = wqm_models::Robot::wqm()?;
+                let out = out.unwrap_or_else(|| dir.join("replay").join(format!("trial_{trial}.rrd")));
+                if let Some(parent) = out.parent() {
+                    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+                }
+                let s = wqm_compare::replay::record(&robot, &dir, trial, &out)?;
+                eprintln!(
+                    "{}: {} controllers ({}), {} steps each, t = {:.2}..{:.2} s; open it with `rerun {}`",
+                    out.display(),
+                    s.controllers.len(),
+                    s.controllers.join(", "),
+                    s.steps,
+                    s.time_range_s.0,
+                    s.time_range_s.1,
+                    out.display()
+                );
+            }
+            #[cfg(not(feature = "viz"))]
+            {
+                let _ = (dir, trial, out);
+                anyhow::bail!("wqm replay needs the viz feature: cargo run --release -p wqm-compare --features viz --bin wqm -- replay ...");
+            }
         }
         Command::Merge { dirs, out } => {
             let md = wqm_compare::compare_cmd::merge(&dirs, &out)?;
