@@ -23,25 +23,65 @@ use crate::runner::stand_placements;
 /// Newtons per metre of the contact-force arrows.
 const FORCE_SCALE_N_PER_M: f64 = 500.0;
 
-/// A CSV read into named columns (only what a replay needs).
+/// Rows of one trial with their header (only what a replay needs).
 struct Table {
     header: Vec<String>,
     rows: Vec<Vec<String>>,
 }
 
 impl Table {
-    fn read(path: &Path, trial: u64) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<String> = lines.next().unwrap_or_default().split(',').map(String::from).collect();
-        let t = header.iter().position(|h| h == "trial").with_context(|| format!("{}: no trial column", path.display()))?;
-        let key = trial.to_string();
-        let rows = lines.map(|l| l.split(',').map(String::from).collect::<Vec<_>>()).filter(|r| r.get(t) == Some(&key)).collect();
-        Ok(Self { header, rows })
-    }
-
     fn col(&self, name: &str) -> Result<usize> {
         self.header.iter().position(|h| h == name).with_context(|| format!("no column {name}"))
+    }
+}
+
+/// Streams a wqm CSV (trial-major, as `wqm compare` writes it) one trial's rows at a time, so a
+/// replay of many trials reads each file once and holds one trial in memory.
+struct TrialRows {
+    lines: std::io::Lines<std::io::BufReader<std::fs::File>>,
+    header: Vec<String>,
+    trial_col: usize,
+    pending: Option<Vec<String>>,
+    origin: String,
+}
+
+impl TrialRows {
+    fn open(path: &Path) -> Result<Self> {
+        use std::io::BufRead as _;
+        let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+        let mut lines = std::io::BufReader::new(file).lines();
+        let header: Vec<String> = lines.next().transpose()?.unwrap_or_default().split(',').map(String::from).collect();
+        let trial_col = header.iter().position(|h| h == "trial").with_context(|| format!("{}: no trial column", path.display()))?;
+        Ok(Self { lines, header, trial_col, pending: None, origin: path.display().to_string() })
+    }
+
+    fn trial_of(&self, row: &[String]) -> Result<u64> {
+        let cell = row.get(self.trial_col).map(String::as_str).unwrap_or_default();
+        cell.parse().with_context(|| format!("{}: trial '{cell}' is not an integer", self.origin))
+    }
+
+    /// The next trial and its rows.
+    fn next_trial(&mut self) -> Result<Option<(u64, Table)>> {
+        let split = |l: String| l.split(',').map(String::from).collect::<Vec<_>>();
+        let first = match self.pending.take() {
+            Some(r) => r,
+            None => match self.lines.next() {
+                Some(l) => split(l?),
+                None => return Ok(None),
+            },
+        };
+        let trial = self.trial_of(&first)?;
+        let mut rows = vec![first];
+        while let Some(l) = self.lines.next() {
+            let r = split(l?);
+            if self.trial_of(&r)? == trial {
+                rows.push(r);
+            } else {
+                self.pending = Some(r);
+                break;
+            }
+        }
+        Ok(Some((trial, Table { header: self.header.clone(), rows })))
     }
 }
 
@@ -74,6 +114,18 @@ pub struct RecordingSummary {
 
 /// Writes the recording of trial `trial` of the comparison in `dir` to `out` (`.rrd`).
 pub fn record(robot: &Robot, dir: &Path, trial: u64, out: &Path) -> Result<RecordingSummary> {
+    let mut written = record_trials(robot, dir, trial..trial + 1, |_| out.to_path_buf())?;
+    written.pop().with_context(|| format!("{} holds no states of trial {trial}", dir.join("states.csv").display()))
+}
+
+/// Writes the recordings of the trials in `trials` (to `out(trial)`), reading `states.csv` and
+/// `steps.csv` once.
+pub fn record_trials(
+    robot: &Robot,
+    dir: &Path,
+    trials: std::ops::Range<u64>,
+    out: impl Fn(u64) -> std::path::PathBuf,
+) -> Result<Vec<RecordingSummary>> {
     let manifest: Manifest = {
         let path = dir.join("manifest.json");
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -83,12 +135,44 @@ pub fn record(robot: &Robot, dir: &Path, trial: u64, out: &Path) -> Result<Recor
     if !states_path.exists() {
         bail!("{} is missing: run `wqm compare --record` (replays draw the logged states, they never re-simulate)", states_path.display());
     }
-    if trial < manifest.trial_range.0 as u64 || trial >= manifest.trial_range.1 as u64 {
-        bail!("trial {trial} is not in {} (trials {}..{})", dir.display(), manifest.trial_range.0, manifest.trial_range.1);
+    let (lo, hi) = (manifest.trial_range.0 as u64, manifest.trial_range.1 as u64);
+    if trials.start < lo || trials.end > hi || trials.is_empty() {
+        bail!("trial {} is not in {} (trials {lo}..{hi})", trials.start.max(hi.min(trials.end)), dir.display());
     }
-    let states = Table::read(&states_path, trial)?;
-    let steps = if manifest.steps { Some(Table::read(&dir.join("steps.csv"), trial)?) } else { None };
+    let mut states = TrialRows::open(&states_path)?;
+    let mut steps = if manifest.steps { Some(TrialRows::open(&dir.join("steps.csv"))?) } else { None };
+    let mut step_chunk: Option<(u64, Table)> = None;
+    let mut written = Vec::new();
+    while let Some((trial, table)) = states.next_trial()? {
+        if trial >= trials.end {
+            break;
+        }
+        if trial < trials.start {
+            continue;
+        }
+        // steps.csv is in the same trial order: advance it to this trial.
+        if let Some(s) = steps.as_mut() {
+            while step_chunk.as_ref().is_none_or(|(t, _)| *t < trial) {
+                match s.next_trial()? {
+                    Some(c) => step_chunk = Some(c),
+                    None => break,
+                }
+            }
+        }
+        let step_table = step_chunk.as_ref().filter(|(t, _)| *t == trial).map(|(_, tab)| tab);
+        written.push(write_recording(robot, &manifest, trial, &table, step_table, &out(trial))?);
+    }
+    Ok(written)
+}
 
+fn write_recording(
+    robot: &Robot,
+    manifest: &Manifest,
+    trial: u64,
+    states: &Table,
+    steps: Option<&Table>,
+    out: &Path,
+) -> Result<RecordingSummary> {
     let rec = rerun::RecordingStreamBuilder::new("wqm_compare")
         .recording_name(format!("{} trial {trial}", manifest.scenario.name))
         .save(out)
@@ -110,9 +194,6 @@ pub fn record(robot: &Robot, dir: &Path, trial: u64, out: &Path) -> Result<Recor
             order.push(r[c_ctrl].clone());
         }
         by_ctrl.entry(r[c_ctrl].clone()).or_default().push(r);
-    }
-    if order.is_empty() {
-        bail!("{} holds no states of trial {trial}", states_path.display());
     }
     let first_q = states.col("base_x_m")?;
     let first_tau = first_q + nq;
@@ -145,8 +226,8 @@ pub fn record(robot: &Robot, dir: &Path, trial: u64, out: &Path) -> Result<Recor
             }
         }
         let step_rows: Vec<&Vec<String>> =
-            steps.as_ref().map(|s| s.rows.iter().filter(|r| r[c_ctrl] == *name).collect()).unwrap_or_default();
-        let sc = |c: &str| steps.as_ref().and_then(|s| s.col(c).ok());
+            steps.map(|s| s.rows.iter().filter(|r| r.get(c_ctrl) == Some(name)).collect()).unwrap_or_default();
+        let sc = |c: &str| steps.and_then(|s| s.col(c).ok());
         let (c_tx, c_ep, c_er, c_d) = (sc("target_x_m"), sc("ee_pos_err_m"), sc("ee_rot_err_rad"), sc("phase_d"));
         for (k, r) in rows.iter().enumerate() {
             let t = num(r, c_t);

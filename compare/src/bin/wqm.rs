@@ -260,9 +260,10 @@ fn run(cli: Cli) -> Result<()> {
             if c.record {
                 let dir = c.out.join("replay");
                 std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-                for t in args.shard.range(trials) {
-                    wqm_compare::replay::record(&robot, &c.out, t as u64, &dir.join(format!("trial_{t}.rrd")))?;
-                }
+                let range = args.shard.range(trials);
+                wqm_compare::replay::record_trials(&robot, &c.out, range.start as u64..range.end as u64, |t| {
+                    dir.join(format!("trial_{t}.rrd"))
+                })?;
                 eprintln!("recordings in {} (open one with `rerun FILE.rrd`)", dir.display());
             }
             eprintln!(
