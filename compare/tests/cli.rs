@@ -1,13 +1,11 @@
 //! The `wqm model` commands as a user runs them.
 
+mod common;
+use common::*;
+
 use std::process::Command;
 
 use serde_json::Value;
-
-fn wqm(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_wqm")).args(args).output().expect("run wqm");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
 
 fn stand_q() -> String {
     let (ok, out, err) = wqm(&["model", "info", "--json"]);

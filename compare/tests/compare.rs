@@ -2,27 +2,13 @@
 //! `--jobs`, shards merged equal the unsharded run, the documented columns, metrics a notebook
 //! recomputes from `steps.csv`, and bad input named.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::*;
 
-fn wqm(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_wqm"))
-        .args(args)
-        .output()
-        .expect("run wqm");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use std::path::Path;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wqm-compare-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+/// The files whose bytes must not depend on the run (with `--no-timing`).
+const OUTPUT_FILES: [&str; 6] = ["steps.csv", "trials.csv", "summary.csv", "summary.md", "ee_error.svg", "summary.svg"];
 
 /// A one-second fixed-point scenario, so that the tests stay quick in the dev profile.
 fn short_scenario(dir: &Path) -> String {
@@ -64,14 +50,7 @@ fn the_same_command_writes_the_same_bytes_for_any_jobs_and_shards_merge_to_the_w
     compare(&a, &scenario, &[&common[..], &["--jobs", "2"]].concat());
     compare(&b, &scenario, &[&common[..], &["--jobs", "2"]].concat());
     compare(&c, &scenario, &[&common[..], &["--jobs", "1"]].concat());
-    for f in [
-        "steps.csv",
-        "trials.csv",
-        "summary.csv",
-        "summary.md",
-        "ee_error.svg",
-        "summary.svg",
-    ] {
+    for f in OUTPUT_FILES {
         assert_eq!(
             read(&a, f),
             read(&b, f),
@@ -119,14 +98,7 @@ fn the_same_command_writes_the_same_bytes_for_any_jobs_and_shards_merge_to_the_w
         &merged.display().to_string(),
     ]);
     assert!(ok, "{err}");
-    for f in [
-        "steps.csv",
-        "trials.csv",
-        "summary.csv",
-        "summary.md",
-        "ee_error.svg",
-        "summary.svg",
-    ] {
+    for f in OUTPUT_FILES {
         assert_eq!(
             read(&a, f),
             read(&merged, f),

@@ -4,23 +4,13 @@
 //! README's test command runs this file.
 #![cfg(feature = "viz")]
 
+mod common;
+use common::*;
+
 use std::collections::BTreeSet;
-use std::path::PathBuf;
-use std::process::Command;
 
 use wqm_compare::replay::{read_back as decode_entities_and_time_range, DecodedRecording};
 
-fn wqm(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_wqm")).args(args).output().expect("run wqm");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wqm-replay-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 #[test]
 fn a_recorded_trial_holds_every_controller_and_the_trials_time_range() {
