@@ -1,12 +1,9 @@
 //! A policy as a [`Controller`]: observation assembly at the policy rate, PD at the physics rate.
 
-use nalgebra::{Matrix3, Vector3};
-use wqm_models::{
-    forward_kinematics, update_frame_placements, ControlStatus, Controller, Data, EeCommand, Measurement, Robot,
-};
+use wqm_models::{ControlStatus, Controller, EeCommand, Measurement, Robot};
 
 use crate::contract::{Contract, ObsKind};
-use crate::{Network, PolicyError};
+use crate::{Network, PolicyError, PolicyIo};
 
 /// Policy steps the last targets are held after a fault, before the joints are only damped.
 pub const HOLD_POLICY_STEPS: usize = 5;
@@ -39,27 +36,14 @@ enum Feed {
 /// training code and every legged_gym derivative use.)
 pub struct PolicyController {
     name: String,
-    robot: Robot,
-    contract: Contract,
+    io: PolicyIo,
     actor: Network,
     encoder: Option<Network>,
     feeds: Vec<Feed>,
-    /// (term, scale, clip) of the observation and of one history frame, resolved once.
-    obs_terms: Vec<(ObsKind, f64, f64)>,
-    hist_terms: Vec<(ObsKind, f64, f64)>,
-    data: Data,
-    obs: Vec<f32>,
-    frame: Vec<f32>,
-    /// History frames, oldest first, flattened.
-    history: Vec<f32>,
-    last_action: Vec<f64>,
-    q_target: Vec<f64>,
-    qd_target: Vec<f64>,
     damp_only: bool,
     calls: usize,
     faulted_steps: usize,
     options: PolicyOptions,
-    rng: rand_chacha::ChaCha8Rng,
     /// Targets waiting out the latency: (call at which they apply, q targets, qd targets).
     pending: std::collections::VecDeque<(usize, Vec<f64>, Vec<f64>)>,
 }
@@ -68,8 +52,8 @@ impl std::fmt::Debug for PolicyController {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PolicyController")
             .field("name", &self.name)
-            .field("obs_dim", &self.contract.obs_dim)
-            .field("decimation", &self.contract.config.decimation)
+            .field("obs_dim", &self.io.contract().obs_dim)
+            .field("decimation", &self.io.contract().config.decimation)
             .finish()
     }
 }
@@ -127,174 +111,72 @@ impl PolicyController {
             valid: actor.outputs.iter().map(|o| o.name.clone()).collect(),
         })?;
         shape(&out.name, out.features, n, "actions (one per joint)")?;
-        let cfg = &contract.config;
-        let obs_terms = cfg.observation.iter().map(|t| (t.name, t.scale, t.clip)).collect();
-        let hist_terms = contract
-            .history_terms
-            .iter()
-            .map(|k| cfg.observation.iter().find(|t| t.name == *k).map_or((*k, 1.0, f64::INFINITY), |t| (t.name, t.scale, t.clip)))
-            .collect();
-        let mut c = Self {
+        Ok(Self {
             name: name.to_string(),
-            obs_terms,
-            hist_terms,
-            data: Data::new(&robot.model),
-            obs: vec![0.0; contract.obs_dim],
-            frame: vec![0.0; contract.history_frame_dim],
-            history: vec![0.0; history_dim],
-            last_action: vec![0.0; n],
-            q_target: vec![0.0; n],
-            qd_target: vec![0.0; n],
+            io: PolicyIo::new(robot, contract),
             damp_only: false,
             calls: 0,
             faulted_steps: 0,
             options: PolicyOptions::default(),
-            rng: rand::SeedableRng::seed_from_u64(0),
             pending: std::collections::VecDeque::new(),
-            robot: robot.clone(),
-            contract,
             actor,
             encoder,
             feeds,
-        };
-        c.set_default_targets();
-        Ok(c)
-    }
-
-    fn set_default_targets(&mut self) {
-        for (k, &j) in self.contract.joint_map.iter().enumerate() {
-            self.q_target[j] = self.contract.config.default_joint_pos[k];
-            self.qd_target[j] = 0.0;
-        }
+        })
     }
 
     /// Sets the run-time options (noise, latency); takes effect from the next call.
     pub fn set_options(&mut self, options: PolicyOptions) {
-        self.rng = rand::SeedableRng::seed_from_u64(options.noise_seed);
+        self.io.set_noise(options.noise.clone(), options.noise_seed);
         self.options = options;
         self.pending.clear();
     }
 
     /// The resolved contract.
     pub fn contract(&self) -> &Contract {
-        &self.contract
+        self.io.contract()
     }
 
     /// The last action `a_t` (policy joint order, clipped, before scaling): what the seed's
     /// action-rate and smoothness terms see.
     pub fn last_action(&self) -> &[f64] {
-        &self.last_action
+        self.io.last_action()
     }
 
     /// The last observation fed to the network.
     pub fn observation(&self) -> &[f32] {
-        &self.obs
+        self.io.observation()
     }
 
-    /// Computes the observation (`observation = true`) or one history frame at `m` into the
-    /// controller's buffers, each term scaled and clipped as the contract says.
+    /// Computes the observation (`observation = true`) or one history frame at `m`, each term
+    /// scaled and clipped as the contract says (see [`PolicyIo::assemble`]).
     pub fn assemble(&mut self, m: &Measurement<'_>, command: &EeCommand, observation: bool) {
-        let Self { robot, contract, data, obs, frame, obs_terms, hist_terms, last_action, options, rng, .. } = self;
-        let model = &robot.model;
-        // Kinematics for the EE terms; q was validated when it entered the simulator or estimator.
-        if forward_kinematics(model, data, m.q).is_ok() {
-            update_frame_placements(model, data);
-        }
-        let base = data.o_m_f[robot.ids.base_frame];
-        let ee = data.o_m_f[robot.ids.ee_frame];
-        let rt = base.rotation.transpose();
-        let (q, v) = (m.q, m.v);
-        let cfg = &contract.config;
-        let (kinds, out) = if observation { (&*obs_terms, obs) } else { (&*hist_terms, frame) };
-        let mut i = 0;
-        let amplitude = std::cell::Cell::new(0.0);
-        let mut push = |x: f64, scale: f64, clip: f64| {
-            let a = amplitude.get();
-            let noisy = if a > 0.0 { x + rand::Rng::random_range(&mut *rng, -a..=a) } else { x };
-            out[i] = (noisy * scale).clamp(-clip, clip) as f32;
-            i += 1;
-        };
-        let rows = |m: &Matrix3<f64>| [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]];
-        for &(kind, s, c) in kinds {
-            amplitude.set(options.noise.iter().find(|(k, _)| *k == kind).map_or(0.0, |(_, a)| *a));
-            match kind {
-                ObsKind::NonWheelJointPos => {
-                    for (k, &j) in contract.joint_map.iter().enumerate() {
-                        if !contract.is_wheel[k] {
-                            push(q[model.joints()[j].idx_q] - cfg.default_joint_pos[k], s, c);
-                        }
-                    }
-                }
-                ObsKind::JointVel => {
-                    for &j in &contract.joint_map {
-                        push(v[model.joints()[j].idx_v], s, c);
-                    }
-                }
-                ObsKind::EePosBase => {
-                    let p = rt * (ee.translation - base.translation);
-                    p.iter().for_each(|x| push(*x, s, c));
-                }
-                ObsKind::EeRotBase => rows(&(rt * ee.rotation)).iter().for_each(|x| push(*x, s, c)),
-                ObsKind::LastAction => last_action.iter().for_each(|a| push(*a, s, c)),
-                ObsKind::BaseAngVel => (3..6).for_each(|k| push(v[k], s, c)),
-                ObsKind::ProjectedGravity => {
-                    let g = rt * Vector3::new(0.0, 0.0, -1.0);
-                    g.iter().for_each(|x| push(*x, s, c));
-                }
-                ObsKind::EpsRef => push(command.eps_ref, s, c),
-                ObsKind::Command => {
-                    let t = &command.world_from_target;
-                    rows(&(rt * t.rotation)).iter().for_each(|x| push(*x, s, c));
-                    let p = rt * (t.translation - base.translation);
-                    p.iter().for_each(|x| push(*x, s, c));
-                }
-            }
-        }
+        self.io.assemble(m, command, observation);
     }
 
     fn policy_step(&mut self, m: &Measurement<'_>, command: &EeCommand) -> Result<(), String> {
-        self.assemble(m, command, true);
-        let h = self.contract.config.history_length;
-        if h > 0 {
-            self.assemble(m, command, false);
-            let f = self.contract.history_frame_dim;
-            self.history.copy_within(f.., 0);
-            let start = (h - 1) * f;
-            self.history[start..].copy_from_slice(&self.frame);
-        }
+        self.io.observe(m, command);
         let latent = match &mut self.encoder {
-            Some(enc) => Some(enc.run(&[&self.history]).map_err(|e| e.to_string())?.swap_remove(0)),
+            Some(enc) => Some(enc.run(&[self.io.history()]).map_err(|e| e.to_string())?.swap_remove(0)),
             None => None,
         };
         let inputs: Vec<&[f32]> = self
             .feeds
             .iter()
             .map(|f| match f {
-                Feed::Obs => self.obs.as_slice(),
-                Feed::History => self.history.as_slice(),
+                Feed::Obs => self.io.observation(),
+                Feed::History => self.io.history(),
                 Feed::Latent => latent.as_deref().unwrap_or(&[]),
             })
             .collect();
         let outputs = self.actor.run(&inputs).map_err(|e| e.to_string())?;
-        let idx = self.actor.outputs.iter().position(|o| o.name == self.contract.config.tensors.actions).unwrap_or(0);
-        let action = &outputs[idx];
-        if let Some(k) = action.iter().position(|a| !a.is_finite()) {
-            return Err(format!("the network returned a non-finite action at index {k}"));
-        }
-        let clip = self.contract.config.action_clip;
-        let (mut q_target, mut qd_target) = (self.q_target.clone(), self.qd_target.clone());
-        for (k, &j) in self.contract.joint_map.iter().enumerate() {
-            let a = (action[k] as f64).clamp(-clip, clip);
-            self.last_action[k] = a;
-            if self.contract.is_wheel[k] {
-                qd_target[j] = a * self.contract.scale[k];
-            } else {
-                q_target[j] = a * self.contract.scale[k] + self.contract.config.default_joint_pos[k];
-            }
-        }
+        let actions = &self.io.contract().config.tensors.actions;
+        let idx = self.actor.outputs.iter().position(|o| &o.name == actions).unwrap_or(0);
+        let (q, qd) = self.io.targets();
+        let (mut q_target, mut qd_target) = (q.to_vec(), qd.to_vec());
+        self.io.targets_for(&outputs[idx], &mut q_target, &mut qd_target)?;
         if self.options.latency_steps == 0 {
-            self.q_target = q_target;
-            self.qd_target = qd_target;
+            self.io.set_targets(&q_target, &qd_target);
         } else {
             self.pending.push_back((self.calls + self.options.latency_steps, q_target, qd_target));
         }
@@ -308,19 +190,16 @@ impl Controller for PolicyController {
     }
 
     fn reset(&mut self, _m: &Measurement<'_>) {
-        self.history.fill(0.0);
-        self.last_action.fill(0.0);
-        self.set_default_targets();
+        self.io.reset();
         self.damp_only = false;
         self.calls = 0;
         self.faulted_steps = 0;
         self.pending.clear();
-        self.rng = rand::SeedableRng::seed_from_u64(self.options.noise_seed);
     }
 
     fn control(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> ControlStatus {
         let mut status = ControlStatus::Ok;
-        if self.calls.is_multiple_of(self.contract.config.decimation) {
+        if self.calls.is_multiple_of(self.io.contract().config.decimation) {
             match self.policy_step(m, command) {
                 Ok(()) if self.faulted_steps == 0 => {}
                 Ok(()) => {
@@ -344,27 +223,11 @@ impl Controller for PolicyController {
         // Targets whose latency has passed reach the PD.
         while self.pending.front().is_some_and(|(due, _, _)| *due <= self.calls) {
             if let Some((_, q, qd)) = self.pending.pop_front() {
-                self.q_target = q;
-                self.qd_target = qd;
+                self.io.set_targets(&q, &qd);
             }
         }
         self.calls += 1;
-        let model = &self.robot.model;
-        let cfg = &self.contract.config;
-        for (k, &j) in self.contract.joint_map.iter().enumerate() {
-            let joint = &model.joints()[j];
-            let (q, qd) = (m.q[joint.idx_q], m.v[joint.idx_v]);
-            let t = if self.contract.is_wheel[k] {
-                let target = if self.damp_only { 0.0 } else { self.qd_target[j] };
-                cfg.kd[k] * (target - qd)
-            } else if self.damp_only {
-                -cfg.kd[k] * qd
-            } else {
-                cfg.kp[k] * (self.q_target[j] - q) - cfg.kd[k] * qd
-            };
-            let limit = self.contract.torque_limits[k];
-            tau[j] = if t.is_finite() { t.clamp(-limit, limit) } else { 0.0 };
-        }
+        self.io.torques(m, self.damp_only, None, tau);
         status
     }
 }
