@@ -97,6 +97,9 @@ pub struct SimSettings {
     /// Apply the URDF joint damping and dry friction (default true; off only to compare the
     /// rigid-body dynamics alone against the model).
     pub joint_dynamics: bool,
+    /// Fix the trunk in the world where [`Sim::set_state`] puts it (default false; for fixed-base
+    /// tasks such as arm-only training and tests). Its velocity then reads zero.
+    pub fixed_base: bool,
 }
 
 impl Default for SimSettings {
@@ -110,6 +113,7 @@ impl Default for SimSettings {
             ground_friction: 1.0,
             wheel_width_m: 0.04,
             joint_dynamics: true,
+            fixed_base: false,
         }
     }
 }
@@ -267,7 +271,8 @@ impl Sim {
         for (i, b) in model.bodies().iter().enumerate() {
             let y = &b.inertia;
             let mprops = MassProperties::with_inertia_matrix(vec3(&(y.lever - offset(i))), y.mass, convert::mat3(&y.inertia_com));
-            let rb = RigidBodyBuilder::dynamic()
+            let builder = if i == 0 && settings.fixed_base { RigidBodyBuilder::fixed() } else { RigidBodyBuilder::dynamic() };
+            let rb = builder
                 .additional_mass_properties(mprops)
                 .linear_damping(0.0)
                 .angular_damping(0.0)
@@ -378,6 +383,9 @@ impl Sim {
             .multibody_joints
             .get_multibody_mut(multibody)
             .ok_or_else(|| SimError::Settings("multibody missing".into()))?;
+        // Rapier settles the root's degrees of freedom (six, or none for a fixed base) lazily,
+        // in its forward kinematics: do it before reading the links' offsets.
+        mb.forward_kinematics(&world.bodies, true);
         mb.damping_mut().fill(0.0);
         mb.armature_mut().fill(0.0);
         mb.frictions_mut().fill(0.0);
@@ -514,9 +522,11 @@ impl Sim {
         mb.update_rigid_bodies(bodies_set, true);
         {
             let mut gv = mb.generalized_velocity_mut();
-            for k in 0..3 {
-                gv[k] = v_com[k];
-                gv[k + 3] = w[k];
+            if !self.settings.fixed_base {
+                for k in 0..3 {
+                    gv[k] = v_com[k];
+                    gv[k + 3] = w[k];
+                }
             }
             for (j, slot) in self.model.joints().iter().zip(&slots) {
                 gv[slot.assembly] = v[j.idx_v];
@@ -544,8 +554,11 @@ impl Sim {
         q[5] = quat.k;
         q[6] = quat.w;
         let gv = mb.generalized_velocity();
-        let v_com = Vector3::new(gv[0], gv[1], gv[2]);
-        let w = Vector3::new(gv[3], gv[4], gv[5]);
+        let (v_com, w) = if self.settings.fixed_base {
+            (Vector3::zeros(), Vector3::zeros())
+        } else {
+            (Vector3::new(gv[0], gv[1], gv[2]), Vector3::new(gv[3], gv[4], gv[5]))
+        };
         let v_origin = v_com - w.cross(&(r * self.base_com));
         let (lin, ang) = (r.transpose() * v_origin, r.transpose() * w);
         for k in 0..3 {

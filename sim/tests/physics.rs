@@ -1,7 +1,7 @@
 //! Physical claims about the simulated robot: momentum and energy in flight, standing, rolling,
 //! skid steering, contact forces at rest, and determinism.
 
-use nalgebra::{DVector, Vector3};
+use nalgebra::{DVector, UnitQuaternion, Vector3};
 use wqm_models::*;
 use wqm_sim::*;
 
@@ -182,4 +182,32 @@ fn issue_3_same_inputs_give_bit_identical_trajectories() {
     let b = run();
     assert_eq!(a.len(), b.len());
     assert!(a == b, "trajectories differ");
+}
+
+#[test]
+fn a_fixed_base_stays_where_it_was_put_while_the_limbs_move() {
+    let robot = Robot::wqm().unwrap();
+    let settings = SimSettings { fixed_base: true, ..SimSettings::default() };
+    let mut sim = Sim::new(&robot, settings, Terrain::Flat).unwrap();
+    let mut q = robot.pose_q("stand").unwrap();
+    q[2] = 1.5;
+    let rot = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3);
+    q[3] = rot.i;
+    q[4] = rot.j;
+    q[5] = rot.k;
+    q[6] = rot.w;
+    sim.set_state(&q, &DVector::zeros(robot.model.nv())).unwrap();
+    let q0 = sim.state().0;
+    // Zero torques: the legs and the arm swing under gravity, the trunk must not move.
+    let zero = vec![0.0; robot.model.joints().len()];
+    for _ in 0..500 {
+        sim.step(&zero).unwrap();
+    }
+    let (q1, v1) = sim.state();
+    for k in 0..7 {
+        assert!((q1[k] - q0[k]).abs() < 1e-9, "base coordinate {k} moved: {} -> {}", q0[k], q1[k]);
+    }
+    assert!(v1.rows(0, 6).norm() < 1e-9, "base velocity {}", v1.rows(0, 6).transpose());
+    let moved = (7..robot.model.nq()).map(|k| (q1[k] - q0[k]).abs()).fold(0.0, f64::max);
+    assert!(moved > 0.05, "the unactuated limbs should swing under gravity (moved {moved} rad)");
 }
