@@ -1,16 +1,23 @@
-//! # wqm-train: PPO with the Reward Fusion Module (in progress)
+//! # wqm-train: PPO with the Reward Fusion Module in the shared simulator
 //!
-//! The training side of the seed, kept out of the robot-side crates. Today it holds the parts
-//! of PPO that do not need automatic differentiation, each checked against hand-computed cases:
-//! generalised advantage estimation ([`gae`]), the empirical observation normaliser of rsl_rl
-//! that the exported ONNX graph bakes in ([`Normalizer`]), the clipped surrogate and value
-//! losses as values ([`surrogate_loss`], [`value_loss`]), the approximate KL of two diagonal
-//! Gaussians ([`gaussian_kl`]) and the KL-adaptive learning rate ([`AdaptiveLr`]). The
-//! vectorised environments, the networks and `wqm train` are the next steps (see the trainer
-//! issue); the reward itself is `wqm_policy::rfm`.
+//! The training side of the seed, kept out of the robot-side crates:
+//!
+//! - [`env`]: environments over the Rapier simulator, stepped in parallel, observing and acting
+//!   through the runner's own contract code ([`wqm_policy::PolicyIo`]), rewarded by the RFM
+//!   ([`wqm_policy::rfm`]), with the seed's failure conditions, domain randomisation and a
+//!   terrain curriculum;
+//! - [`ppo`]: PPO's arithmetic (GAE, normaliser, losses as values, KL, learning-rate schedule),
+//!   each checked against hand-computed cases.
 #![warn(missing_docs)]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+pub mod cmd;
+pub mod env;
+pub mod learner;
+pub mod onnx;
 pub mod ppo;
+pub mod trainer;
 
+pub use env::{Env, EnvSettings, StepOutcome, Task, VecEnv, PRIVILEGED_DIM};
+pub use trainer::{actor_contract, export_actor, read_checkpoint, Checkpoint, LogRow, TrainSettings, Trainer, LOG_COLUMNS};
 pub use ppo::{bootstrap_timeouts, gae, gaussian_kl, normalize_advantages, surrogate_loss, value_loss, AdaptiveLr, Normalizer, PpoSettings};

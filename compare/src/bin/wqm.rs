@@ -24,6 +24,37 @@ enum Command {
     /// seed's metrics. Without arguments: a short embedded comparison (a few fixed points, every
     /// bundled controller) that prints the summary table.
     Compare(CompareCli),
+    /// Train a policy with PPO and the seed's Reward Fusion Module in the shared simulator;
+    /// writes the log, curves, checkpoints, `actor.onnx` and `deploy.toml` into `--out`.
+    Train {
+        /// Training settings (TOML; `OUT/settings.toml` of a run is one). Defaults otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Continue from a checkpoint (`OUT/checkpoint.json`).
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "train_out")]
+        out: PathBuf,
+        /// Total iterations (overrides the settings).
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Parallel environments (overrides the settings).
+        #[arg(long)]
+        envs: Option<usize>,
+        /// Seed (overrides the settings).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Task: reach (the seed's) or arm_pose (a small check of the machinery).
+        #[arg(long)]
+        task: Option<String>,
+        /// Write wall times as 0 in the log.
+        #[arg(long)]
+        no_timing: bool,
+        /// No line per iteration.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Write the rerun recording of one trial of a comparison run with `--record` (every
     /// controller of the trial in one recording, drawn from the logged states).
     Replay {
@@ -302,6 +333,26 @@ fn run(cli: Cli) -> Result<()> {
                 let _ = (dir, trial, out);
                 anyhow::bail!("wqm replay needs the viz feature: cargo run --release -p wqm-compare --features viz --bin wqm -- replay ...");
             }
+        }
+        Command::Train { config, resume, out, iterations, envs, seed, task, no_timing, quiet } => {
+            let robot = wqm_models::Robot::wqm()?;
+            let task = match task.as_deref() {
+                None => None,
+                Some("reach") => Some(wqm_train::Task::Reach),
+                Some("arm_pose") => Some(wqm_train::Task::ArmPose),
+                Some(other) => anyhow::bail!("--task {other}: expected reach or arm_pose"),
+            };
+            let args = wqm_train::cmd::TrainArgs { config, resume, out: out.clone(), iterations, envs, seed, task, no_timing, verbose: !quiet };
+            let r = wqm_train::cmd::train(&robot, &args)?;
+            eprintln!(
+                "{} iterations, {} environment steps, {:.1} s wall; files in {} (compare it with --controllers policy:{}/actor.onnx@{}/deploy.toml)",
+                r.iterations,
+                r.env_steps,
+                r.wall_s,
+                out.display(),
+                out.display(),
+                out.display()
+            );
         }
         Command::Merge { dirs, out } => {
             let md = wqm_compare::compare_cmd::merge(&dirs, &out)?;

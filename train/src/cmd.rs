@@ -1,0 +1,170 @@
+//! `wqm train`: a training run into a directory, resumable from its checkpoints.
+//!
+//! ```text
+//! OUT/settings.toml        the resolved TrainSettings (run it again with --config)
+//! OUT/train_log.csv        one row per iteration (LOG_COLUMNS)
+//! OUT/curves.svg           episode return, success and failure rate, action std per iteration
+//! OUT/checkpoint.json      the latest checkpoint (--resume OUT/checkpoint.json)
+//! OUT/checkpoints/iter_NNNNN.json   every --checkpoint-every iterations
+//! OUT/actor.onnx           the actor, normaliser inside, deploy TOML in its metadata
+//! OUT/deploy.toml          the deploy contract (what `policy:OUT/actor.onnx@OUT/deploy.toml` reads)
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use plotters::prelude::*;
+use wqm_models::Robot;
+
+use crate::trainer::{read_checkpoint, LogRow, TrainSettings, Trainer};
+
+/// What `wqm train` was asked.
+#[derive(Clone, Debug, Default)]
+pub struct TrainArgs {
+    /// Settings file (TOML of [`TrainSettings`]); defaults otherwise.
+    pub config: Option<PathBuf>,
+    /// Continue from this checkpoint (its settings, unless `config` is given too).
+    pub resume: Option<PathBuf>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Overrides of the settings.
+    pub iterations: Option<usize>,
+    /// Number of environments.
+    pub envs: Option<usize>,
+    /// Seed.
+    pub seed: Option<u64>,
+    /// Task (`reach` or `arm_pose`).
+    pub task: Option<crate::env::Task>,
+    /// Write wall times as 0 (for byte comparisons of runs).
+    pub no_timing: bool,
+    /// Print one line per iteration.
+    pub verbose: bool,
+}
+
+/// What a run did.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    /// The last log row.
+    pub last: Option<LogRow>,
+    /// Iterations done in total.
+    pub iterations: usize,
+    /// Environment steps done in total.
+    pub env_steps: u64,
+    /// Wall time of this invocation, s.
+    pub wall_s: f64,
+}
+
+fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<()> {
+    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Runs (or continues) a training run and writes its files.
+pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
+    let t0 = std::time::Instant::now();
+    let config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+            Some(toml::from_str::<TrainSettings>(&text).with_context(|| format!("{}: not valid training settings", path.display()))?)
+        }
+        None => None,
+    };
+    let apply = |mut s: TrainSettings| {
+        if let Some(n) = args.iterations {
+            s.iterations = n;
+        }
+        if let Some(n) = args.envs {
+            s.envs = n;
+        }
+        if let Some(n) = args.seed {
+            s.seed = n;
+        }
+        if let Some(t) = args.task {
+            s.env.task = t;
+        }
+        s
+    };
+    let mut trainer = match &args.resume {
+        Some(path) => {
+            let mut ck = read_checkpoint(path)?;
+            ck.settings = apply(config.unwrap_or(ck.settings));
+            Trainer::resume(robot, ck, None)?
+        }
+        None => Trainer::new(robot, apply(config.unwrap_or_default()))?,
+    };
+    std::fs::create_dir_all(args.out.join("checkpoints")).with_context(|| format!("cannot create {}", args.out.display()))?;
+    write(&args.out.join("settings.toml"), toml::to_string(&trainer.settings).context("settings TOML")?)?;
+    let total = trainer.settings.iterations;
+    let every = trainer.settings.checkpoint_every.max(1);
+    let save = |t: &Trainer| -> Result<()> {
+        let json = serde_json::to_string(&t.checkpoint()).context("checkpoint JSON")?;
+        write(&args.out.join("checkpoint.json"), &json)?;
+        if t.iteration % every == 0 || t.iteration >= total {
+            write(&args.out.join("checkpoints").join(format!("iter_{:05}.json", t.iteration)), &json)?;
+        }
+        write(&args.out.join("train_log.csv"), t.log_csv(!args.no_timing))?;
+        let (onnx, deploy) = t.export()?;
+        write(&args.out.join("actor.onnx"), onnx)?;
+        write(&args.out.join("deploy.toml"), deploy)?;
+        curves_svg(&args.out.join("curves.svg"), &t.log)
+    };
+    while trainer.iteration < total {
+        let r = trainer.iterate()?;
+        if args.verbose {
+            eprintln!(
+                "iter {:>5}/{total}  steps {:>9}  reward {:>8.4}  return {:>8.2}  success {:>5.2}  fail {:>5.2}  kl {:.4}  lr {:.2e}  std {:.3}  {:.0} steps/s",
+                r.iteration, r.env_steps, r.mean_reward, r.episode_return, r.success_rate, r.failure_rate, r.kl, r.learning_rate, r.action_std, r.env_steps_per_s
+            );
+        }
+        if trainer.iteration % every == 0 || trainer.iteration >= total {
+            save(&trainer)?;
+        }
+    }
+    if trainer.log.is_empty() || trainer.iteration % every != 0 {
+        save(&trainer)?;
+    }
+    Ok(TrainReport { last: trainer.log.last().cloned(), iterations: trainer.iteration, env_steps: trainer.env_steps, wall_s: t0.elapsed().as_secs_f64() })
+}
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("plot: {e:?}")
+}
+
+/// Training curves: mean episode return, success and failure rates, action std per iteration.
+pub fn curves_svg(path: &Path, log: &[LogRow]) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 720)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((3, 1));
+    let x_max = log.last().map_or(1, |r| r.iteration).max(1) as f64;
+    type Pick = fn(&LogRow) -> f64;
+    let specs: [(&str, Vec<(&str, Pick)>); 3] = [
+        ("mean episode return", vec![("return", |r| r.episode_return)]),
+        ("episode outcome", vec![("success rate", |r| r.success_rate), ("failure rate", |r| r.failure_rate)]),
+        ("action std / mean reward per step", vec![("action std", |r| r.action_std), ("mean reward", |r| r.mean_reward)]),
+    ];
+    for (panel, (title, series)) in panels.iter().zip(specs) {
+        let values: Vec<f64> = series.iter().flat_map(|(_, f)| log.iter().map(f)).filter(|v| v.is_finite()).collect();
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min).min(0.0);
+        let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max).max(lo + 1e-6);
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+            .map_err(err)?;
+        chart.configure_mesh().x_desc("iteration").draw().map_err(err)?;
+        for (i, (name, f)) in series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let pts: Vec<(f64, f64)> = log.iter().filter(|r| f(r).is_finite()).map(|r| (r.iteration as f64, f(r))).collect();
+            chart
+                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                .map_err(err)?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -1,0 +1,567 @@
+//! The PPO training loop: rollouts over the vectorised environments, GAE with time-out
+//! bootstrapping, normalised observations, the update, a CSV log per iteration, checkpoints,
+//! resume and the ONNX export.
+//!
+//! A run is a pure function of its settings: environment `i` draws from `(seed, i)`, each
+//! iteration's action noise and minibatch order from `(seed, 1_000_000 + iteration)`, the
+//! networks' initial weights from `(seed, 999_999)`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use wqm_models::Robot;
+use wqm_policy::Contract;
+
+use crate::env::{EnvSettings, EpisodeInfo, VecEnv, PRIVILEGED_DIM};
+use crate::learner::{ActorCritic, Learner, Mlp, NetworkSettings, Rollout, UpdateStats};
+use crate::onnx::{export_mlp, Layer, MlpExport};
+use crate::ppo::{bootstrap_timeouts, gae, normalize_advantages, Normalizer, PpoSettings};
+
+/// Everything a training run depends on (TOML, unknown keys refused).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainSettings {
+    /// Base seed (default 0).
+    pub seed: u64,
+    /// Parallel environments (default 64).
+    pub envs: usize,
+    /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
+    pub steps_per_env: usize,
+    /// Iterations (default 500).
+    pub iterations: usize,
+    /// Write a checkpoint every this many iterations (default 50; the last one always).
+    pub checkpoint_every: usize,
+    /// Entropy coefficient at the last iteration; it decays linearly from
+    /// `ppo.entropy_coef` (default 0.001; the seed decays it over training).
+    pub entropy_coef_final: f64,
+    /// The environments.
+    pub env: EnvSettings,
+    /// PPO.
+    pub ppo: PpoSettings,
+    /// Network sizes.
+    pub network: NetworkSettings,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            envs: 64,
+            steps_per_env: 24,
+            iterations: 500,
+            checkpoint_every: 50,
+            entropy_coef_final: 0.001,
+            env: EnvSettings::default(),
+            ppo: PpoSettings::default(),
+            network: NetworkSettings::default(),
+        }
+    }
+}
+
+/// The deploy contract of the trained actor: the seed's observation (81 terms plus the
+/// command), no history, the robot's PD gains.
+pub fn actor_contract(robot: &Robot) -> Result<Contract> {
+    let mut c = Contract::seed_default(robot).map_err(|e| anyhow::anyhow!("{e}"))?.config;
+    c.history_length = 0;
+    c.history_terms = None;
+    c.tensors.history = None;
+    Contract::resolve(c, robot).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// One row of the training log.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LogRow {
+    /// Iteration (1-based).
+    pub iteration: usize,
+    /// Environment (policy) steps so far.
+    pub env_steps: u64,
+    /// Mean reward per policy step of this iteration's rollout.
+    #[serde(with = "nan_as_null")]
+    pub mean_reward: f64,
+    /// Mean return of the episodes that ended in this iteration (NaN when none).
+    #[serde(with = "nan_as_null")]
+    pub episode_return: f64,
+    /// Mean length of those episodes, policy steps.
+    #[serde(with = "nan_as_null")]
+    pub episode_length: f64,
+    /// Fraction of those episodes that ended at the target (reach: 5 cm, 0.1 rad).
+    #[serde(with = "nan_as_null")]
+    pub success_rate: f64,
+    /// Fraction of those episodes that ended by a failure condition.
+    #[serde(with = "nan_as_null")]
+    pub failure_rate: f64,
+    /// Per policy step over those episodes: `(1 - D) r_mani`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_mani: f64,
+    /// `D r_loco`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_loco: f64,
+    /// `r_basic`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_basic: f64,
+    /// `r_ep`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_r_ep: f64,
+    /// `r_eo`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_r_eo: f64,
+    /// `r_cb`.
+    #[serde(with = "nan_as_null")]
+    pub rfm_r_cb: f64,
+    /// Episodes that ended.
+    pub episodes: usize,
+    /// Mean surrogate loss.
+    #[serde(with = "nan_as_null")]
+    pub surrogate_loss: f64,
+    /// Mean value loss.
+    #[serde(with = "nan_as_null")]
+    pub value_loss: f64,
+    /// Mean entropy.
+    #[serde(with = "nan_as_null")]
+    pub entropy: f64,
+    /// Mean approximate KL.
+    #[serde(with = "nan_as_null")]
+    pub kl: f64,
+    /// Learning rate after the update.
+    #[serde(with = "nan_as_null")]
+    pub learning_rate: f64,
+    /// Mean action standard deviation.
+    #[serde(with = "nan_as_null")]
+    pub action_std: f64,
+    /// Mean terrain curriculum level.
+    #[serde(with = "nan_as_null")]
+    pub terrain_level: f64,
+    /// Wall time of the rollout, s.
+    #[serde(with = "nan_as_null")]
+    pub rollout_s: f64,
+    /// Wall time of the update, s.
+    #[serde(with = "nan_as_null")]
+    pub update_s: f64,
+    /// Environment steps per second of wall time in this iteration.
+    #[serde(with = "nan_as_null")]
+    pub env_steps_per_s: f64,
+}
+
+/// JSON has no NaN: non-finite values are written as `null` and read back as NaN.
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_some(x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
+/// The log's columns, in order.
+pub const LOG_COLUMNS: &[&str] = &[
+    "iteration",
+    "env_steps",
+    "mean_reward",
+    "episode_return",
+    "episode_length",
+    "success_rate",
+    "failure_rate",
+    "rfm_mani",
+    "rfm_loco",
+    "rfm_basic",
+    "rfm_r_ep",
+    "rfm_r_eo",
+    "rfm_r_cb",
+    "episodes",
+    "surrogate_loss",
+    "value_loss",
+    "entropy",
+    "kl",
+    "learning_rate",
+    "action_std",
+    "terrain_level",
+    "rollout_s",
+    "update_s",
+    "env_steps_per_s",
+];
+
+impl LogRow {
+    /// The row as CSV (no newline), columns as [`LOG_COLUMNS`].
+    pub fn to_csv(&self, timing: bool) -> String {
+        let t = |x: f64| if timing { format!("{x:.4}") } else { "0".to_string() };
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.iteration,
+            self.env_steps,
+            self.mean_reward,
+            self.episode_return,
+            self.episode_length,
+            self.success_rate,
+            self.failure_rate,
+            self.rfm_mani,
+            self.rfm_loco,
+            self.rfm_basic,
+            self.rfm_r_ep,
+            self.rfm_r_eo,
+            self.rfm_r_cb,
+            self.episodes,
+            self.surrogate_loss,
+            self.value_loss,
+            self.entropy,
+            self.kl,
+            self.learning_rate,
+            self.action_std,
+            self.terrain_level,
+            t(self.rollout_s),
+            t(self.update_s),
+            t(self.env_steps_per_s)
+        )
+    }
+}
+
+/// What a checkpoint holds: enough to export, evaluate or continue.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The run's settings.
+    pub settings: TrainSettings,
+    /// Iterations done.
+    pub iteration: usize,
+    /// Environment steps done.
+    pub env_steps: u64,
+    /// Actor layers.
+    pub actor: Vec<Layer>,
+    /// Critic layers.
+    pub critic: Vec<Layer>,
+    /// Log standard deviation per action.
+    pub log_std: Vec<f32>,
+    /// Observation normaliser.
+    pub obs_normalizer: Normalizer,
+    /// Critic-input normaliser.
+    pub critic_normalizer: Normalizer,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// The log so far.
+    pub log: Vec<LogRow>,
+}
+
+/// A training run in progress.
+pub struct Trainer {
+    /// Settings.
+    pub settings: TrainSettings,
+    contract: Contract,
+    envs: VecEnv,
+    /// Networks and optimiser.
+    pub learner: Learner,
+    /// Observation normaliser (exported into the actor graph).
+    pub obs_normalizer: Normalizer,
+    /// Normaliser of the critic's input (observation and privileged state).
+    pub critic_normalizer: Normalizer,
+    /// Iterations done.
+    pub iteration: usize,
+    /// Environment steps done.
+    pub env_steps: u64,
+    /// The log.
+    pub log: Vec<LogRow>,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer").field("iteration", &self.iteration).field("envs", &self.envs.len()).finish()
+    }
+}
+
+/// Standard normal draws (Box-Muller) from `rng`.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+impl Trainer {
+    /// A fresh run.
+    pub fn new(robot: &Robot, settings: TrainSettings) -> Result<Self> {
+        if settings.envs == 0 || settings.steps_per_env == 0 {
+            bail!("envs and steps_per_env must be at least 1 (got {} and {})", settings.envs, settings.steps_per_env);
+        }
+        let contract = actor_contract(robot)?;
+        let envs = VecEnv::new(robot, &contract, &settings.env, settings.envs, settings.seed).map_err(anyhow::Error::msg).context("environment settings")?;
+        let (od, ad) = (envs.obs_dim, envs.act_dim);
+        let cd = od + PRIVILEGED_DIM;
+        let model = ActorCritic::new(&settings.network, od, cd, ad, &mut stream(settings.seed, 999_999), &Default::default());
+        let learner = Learner::new(model, settings.ppo.clone(), (od, cd, ad));
+        Ok(Self {
+            obs_normalizer: Normalizer::new(od),
+            critic_normalizer: Normalizer::new(cd),
+            iteration: 0,
+            env_steps: 0,
+            log: Vec::new(),
+            contract,
+            envs,
+            learner,
+            settings,
+        })
+    }
+
+    /// Continues from a checkpoint: networks, normalisers, learning rate, iteration count and
+    /// log are restored; the environments start new episodes and Adam's moments start from
+    /// zero, so a resumed run is not bit-identical to an uninterrupted one.
+    pub fn resume(robot: &Robot, checkpoint: Checkpoint, iterations: Option<usize>) -> Result<Self> {
+        let mut settings = checkpoint.settings.clone();
+        if let Some(n) = iterations {
+            settings.iterations = n;
+        }
+        let mut t = Self::new(robot, settings)?;
+        let d = Default::default();
+        t.learner.model.actor = Mlp::import(&checkpoint.actor, &d);
+        t.learner.model.critic = Mlp::import(&checkpoint.critic, &d);
+        t.learner.model.log_std = burn::module::Param::from_tensor(burn::tensor::Tensor::from_data(
+            burn::tensor::TensorData::new(checkpoint.log_std.clone(), [checkpoint.log_std.len()]),
+            &d,
+        ));
+        t.learner.lr.lr = checkpoint.learning_rate;
+        t.obs_normalizer = checkpoint.obs_normalizer;
+        t.critic_normalizer = checkpoint.critic_normalizer;
+        t.iteration = checkpoint.iteration;
+        t.env_steps = checkpoint.env_steps;
+        t.log = checkpoint.log;
+        Ok(t)
+    }
+
+    /// The actor's contract.
+    pub fn contract(&self) -> &Contract {
+        &self.contract
+    }
+
+    /// The environments.
+    pub fn envs(&self) -> &VecEnv {
+        &self.envs
+    }
+
+    /// Normalised actor and critic inputs of the current states.
+    fn inputs(&mut self, update: bool) -> (Vec<f32>, Vec<f32>) {
+        let n = self.envs.len();
+        let (od, cd, _) = self.learner.dims;
+        let mut raw = vec![0.0f32; n * od];
+        let mut privileged = vec![0.0f32; n * PRIVILEGED_DIM];
+        self.envs.observations(&mut raw, &mut privileged);
+        let mut obs64: Vec<f64> = raw.iter().map(|&x| x as f64).collect();
+        let mut critic64 = Vec::with_capacity(n * cd);
+        for i in 0..n {
+            critic64.extend_from_slice(&obs64[i * od..(i + 1) * od]);
+            critic64.extend(privileged[i * PRIVILEGED_DIM..(i + 1) * PRIVILEGED_DIM].iter().map(|&x| x as f64));
+        }
+        if update {
+            self.obs_normalizer.update(&obs64);
+            self.critic_normalizer.update(&critic64);
+        }
+        for x in obs64.chunks_mut(od) {
+            self.obs_normalizer.normalize(x);
+        }
+        for x in critic64.chunks_mut(cd) {
+            self.critic_normalizer.normalize(x);
+        }
+        (obs64.iter().map(|&x| x as f32).collect(), critic64.iter().map(|&x| x as f32).collect())
+    }
+
+    /// One iteration: rollout, advantages, update; returns its log row.
+    pub fn iterate(&mut self) -> Result<LogRow> {
+        let s = &self.settings;
+        let (n, steps) = (self.envs.len(), s.steps_per_env);
+        let (_, _, ad) = self.learner.dims;
+        let mut rng = stream(s.seed, 1_000_000 + self.iteration as u64);
+        // Entropy coefficient: linear from the initial value to the final one.
+        let frac = if s.iterations > 1 { (self.iteration as f64 / (s.iterations - 1) as f64).min(1.0) } else { 1.0 };
+        self.learner.ppo.entropy_coef = s.ppo.entropy_coef + frac * (s.entropy_coef_final - s.ppo.entropy_coef);
+        let gamma = s.ppo.gamma;
+        let lambda = s.ppo.lambda;
+        let t0 = Instant::now();
+        let mut ro = Rollout::default();
+        let mut rewards = Vec::with_capacity(n * steps);
+        let mut dones = Vec::with_capacity(n * steps);
+        let mut timeouts = Vec::with_capacity(n * steps);
+        let mut episodes: Vec<EpisodeInfo> = Vec::new();
+        for _ in 0..steps {
+            let (obs, cobs) = self.inputs(true);
+            let (mu, values, std) = self.learner.act(&obs, &cobs, n);
+            let mut actions = vec![0.0f32; n * ad];
+            for (i, a) in actions.iter_mut().enumerate() {
+                *a = mu[i] + std[i % ad] * normal(&mut rng) as f32;
+            }
+            let log_std_sum: f32 = std.iter().map(|s| s.ln()).sum();
+            for i in 0..n {
+                let z2: f32 = (0..ad).map(|k| ((actions[i * ad + k] - mu[i * ad + k]) / std[k]).powi(2)).sum();
+                ro.log_probs.push(-0.5 * z2 - log_std_sum - 0.5 * ad as f32 * 1.837_877_1);
+            }
+            let outcomes = self.envs.step(&actions).map_err(anyhow::Error::msg)?;
+            for o in outcomes {
+                rewards.push(o.reward);
+                dones.push(o.terminal || o.timeout);
+                timeouts.push(o.timeout);
+                if let Some(e) = o.episode {
+                    episodes.push(e);
+                }
+            }
+            ro.obs.extend_from_slice(&obs);
+            ro.critic_obs.extend_from_slice(&cobs);
+            ro.actions.extend_from_slice(&actions);
+            ro.mu.extend_from_slice(&mu);
+            ro.values.extend_from_slice(&values);
+            ro.std = std;
+        }
+        let (_, last_cobs) = self.inputs(false);
+        let last_values: Vec<f64> = self.learner.values(&last_cobs, n).iter().map(|&v| v as f64).collect();
+        let values64: Vec<f64> = ro.values.iter().map(|&v| v as f64).collect();
+        let mean_reward = rewards.iter().sum::<f64>() / rewards.len().max(1) as f64;
+        bootstrap_timeouts(&mut rewards, &values64, &timeouts, gamma);
+        let (mut adv, returns) = gae(&rewards, &values64, &dones, &last_values, gamma, lambda);
+        normalize_advantages(&mut adv);
+        ro.advantages = adv.iter().map(|&a| a as f32).collect();
+        ro.returns = returns.iter().map(|&r| r as f32).collect();
+        let rollout_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let stats: UpdateStats = self.learner.update(&ro, &mut rng);
+        let update_s = t1.elapsed().as_secs_f64();
+        self.iteration += 1;
+        self.env_steps += (n * steps) as u64;
+        let ne = episodes.len();
+        let mean = |f: &dyn Fn(&EpisodeInfo) -> f64| if ne == 0 { f64::NAN } else { episodes.iter().map(f).sum::<f64>() / ne as f64 };
+        let per_step = |f: &dyn Fn(&EpisodeInfo) -> f64| {
+            let len: usize = episodes.iter().map(|e| e.length).sum();
+            if len == 0 {
+                f64::NAN
+            } else {
+                episodes.iter().map(f).sum::<f64>() / len as f64
+            }
+        };
+        let row = LogRow {
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            mean_reward,
+            episode_return: mean(&|e| e.ret),
+            episode_length: mean(&|e| e.length as f64),
+            success_rate: mean(&|e| f64::from(u8::from(e.success))),
+            failure_rate: mean(&|e| f64::from(u8::from(e.failed))),
+            rfm_mani: per_step(&|e| e.terms.mani),
+            rfm_loco: per_step(&|e| e.terms.loco),
+            rfm_basic: per_step(&|e| e.terms.basic),
+            rfm_r_ep: per_step(&|e| e.terms.r_ep),
+            rfm_r_eo: per_step(&|e| e.terms.r_eo),
+            rfm_r_cb: per_step(&|e| e.terms.r_cb),
+            episodes: ne,
+            surrogate_loss: stats.surrogate,
+            value_loss: stats.value,
+            entropy: stats.entropy,
+            kl: stats.kl,
+            learning_rate: stats.lr,
+            action_std: stats.std,
+            terrain_level: self.envs.envs().iter().map(|e| e.level() as f64).sum::<f64>() / n as f64,
+            rollout_s,
+            update_s,
+            env_steps_per_s: (n * steps) as f64 / (rollout_s + update_s).max(1e-9),
+        };
+        self.log.push(row.clone());
+        Ok(row)
+    }
+
+    /// Runs the deterministic policy (the action mean) for one episode in every environment,
+    /// from fresh episodes, and returns `(mean return, success rate)`; the environments then
+    /// start new episodes. Observation statistics are not updated.
+    pub fn evaluate(&mut self) -> Result<(f64, f64)> {
+        self.envs.reset_all().map_err(anyhow::Error::msg)?;
+        let n = self.envs.len();
+        let mut done: Vec<Option<EpisodeInfo>> = vec![None; n];
+        while done.iter().any(|d| d.is_none()) {
+            let (obs, cobs) = self.inputs(false);
+            let (mu, _, _) = self.learner.act(&obs, &cobs, n);
+            let outcomes = self.envs.step(&mu).map_err(anyhow::Error::msg)?;
+            for (d, o) in done.iter_mut().zip(outcomes) {
+                if d.is_none() {
+                    *d = o.episode;
+                }
+            }
+        }
+        let episodes: Vec<EpisodeInfo> = done.into_iter().flatten().collect();
+        let ret = episodes.iter().map(|e| e.ret).sum::<f64>() / n as f64;
+        let success = episodes.iter().filter(|e| e.success).count() as f64 / n as f64;
+        self.envs.reset_all().map_err(anyhow::Error::msg)?;
+        Ok((ret, success))
+    }
+
+    /// The deterministic action (the mean) for one raw observation, normalised as in training.
+    pub fn act_mean(&self, raw_obs: &[f32]) -> Vec<f32> {
+        let mut x: Vec<f64> = raw_obs.iter().map(|&v| v as f64).collect();
+        self.obs_normalizer.normalize(&mut x);
+        let x: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        self.learner.actor_mean(&x, 1)
+    }
+
+    /// The state to save.
+    pub fn checkpoint(&self) -> Checkpoint {
+        let m = &self.learner.model;
+        Checkpoint {
+            settings: self.settings.clone(),
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            actor: m.actor.export(),
+            critic: m.critic.export(),
+            log_std: m.log_std.val().into_data().to_vec::<f32>().unwrap_or_default(),
+            obs_normalizer: self.obs_normalizer.clone(),
+            critic_normalizer: self.critic_normalizer.clone(),
+            learning_rate: self.learner.lr.lr,
+            log: self.log.clone(),
+        }
+    }
+
+    /// The actor as ONNX bytes (normaliser inside, deploy TOML in the metadata) and the deploy
+    /// TOML.
+    pub fn export(&self) -> Result<(Vec<u8>, String)> {
+        export_actor(&self.checkpoint(), &self.contract)
+    }
+
+    /// The log as CSV (header and rows); `timing` false writes wall times as 0 so that runs can
+    /// be compared byte for byte.
+    pub fn log_csv(&self, timing: bool) -> String {
+        let mut s = LOG_COLUMNS.join(",");
+        s.push('\n');
+        for r in &self.log {
+            let _ = writeln!(s, "{}", r.to_csv(timing));
+        }
+        s
+    }
+}
+
+/// The actor of `checkpoint` as ONNX bytes under `contract`, and the deploy TOML.
+pub fn export_actor(checkpoint: &Checkpoint, contract: &Contract) -> Result<(Vec<u8>, String)> {
+    let deploy = toml::to_string(&contract.config).context("deploy TOML")?;
+    let n = &checkpoint.obs_normalizer;
+    let mean: Vec<f32> = n.mean.iter().map(|&m| m as f32).collect();
+    let scale: Vec<f32> = n.var.iter().map(|&v| (v.sqrt() + n.eps) as f32).collect();
+    let bytes = export_mlp(&MlpExport {
+        input: &contract.config.tensors.obs,
+        output: &contract.config.tensors.actions,
+        layers: &checkpoint.actor,
+        normalizer: Some((&mean, &scale)),
+        metadata: &[("deploy_toml".to_string(), deploy.clone()), ("iteration".to_string(), checkpoint.iteration.to_string())],
+    })
+    .map_err(anyhow::Error::msg)?;
+    Ok((bytes, deploy))
+}
+
+/// Reads a checkpoint file.
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read checkpoint {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not a wqm-train checkpoint", path.display()))
+}

@@ -1,0 +1,153 @@
+//! The trainer end to end: PPO learns the small arm-pose task, an exported actor reproduces the
+//! trainer's actions through tract and runs behind the policy runner, a fixed seed reproduces a
+//! run, and a checkpoint carries the networks.
+
+use wqm_models::{Controller, EeCommand, Measurement, Robot};
+use wqm_policy::{Contract, Network, PolicyController};
+use wqm_train::env::{EnvSettings, Task};
+use wqm_train::learner::NetworkSettings;
+use wqm_train::{Env, TrainSettings, Trainer};
+
+fn small(task: Task, seed: u64) -> TrainSettings {
+    let mut env = EnvSettings::nominal(task);
+    env.episode_s = 1.0;
+    TrainSettings {
+        seed,
+        envs: 8,
+        steps_per_env: 16,
+        iterations: 2,
+        env,
+        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![64, 32], init_std: 1.0 },
+        ..TrainSettings::default()
+    }
+}
+
+#[test]
+fn the_arm_pose_task_pays_its_maximum_to_the_exact_constant_action() {
+    let robot = Robot::wqm().unwrap();
+    let settings = EnvSettings { episode_s: 2.0, ..EnvSettings::nominal(Task::ArmPose) };
+    let contract = wqm_train::actor_contract(&robot).unwrap();
+    let (scale, joint_map) = (contract.scale.clone(), contract.joint_map.clone());
+    let mut env = Env::new(&robot, contract, settings.clone(), 3).unwrap();
+    let mut action = vec![0.0f32; joint_map.len()];
+    for (k, &j) in joint_map.iter().enumerate() {
+        if let Some(a) = robot.ids.arm.iter().position(|&x| x == j) {
+            action[k] = (settings.arm_pose_offset_rad[a] / scale[k]) as f32;
+        }
+    }
+    let mut ret = 0.0;
+    let episode = loop {
+        let o = env.step(&action).unwrap();
+        ret += o.reward;
+        if let Some(e) = o.episode {
+            break e;
+        }
+    };
+    // 100 policy steps of at most 1 each; the PD needs a few steps to get there.
+    assert_eq!(episode.length, 100);
+    assert!(episode.success && !episode.failed, "{episode:?}");
+    assert!(ret > 85.0 && (ret - episode.ret).abs() < 1e-9, "return {ret}");
+    // The zero action (arm held at the stand pose) pays far less.
+    let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 3).unwrap();
+    let zero = vec![0.0f32; joint_map.len()];
+    let e0 = loop {
+        if let Some(e) = env.step(&zero).unwrap().episode {
+            break e;
+        }
+    };
+    assert!(e0.ret < 40.0 && !e0.success, "{e0:?}");
+}
+
+/// The stated budget: 30 iterations of 32 environments x 24 policy steps (23 040 environment
+/// steps, 2 s episodes, minibatches of 384, KL target 0.02), seed 0. The deterministic policy's
+/// return (out of at most 100; the exact constant action gets 90) went from 27.1 to 62.0 here
+/// (seed 1: 17.8 to 72.7); the test asks for more than 50 and a gain of 25.
+#[test]
+fn ppo_learns_to_hold_the_arm_at_a_joint_pose_within_a_test_budget() {
+    let robot = Robot::wqm().unwrap();
+    let mut s = small(Task::ArmPose, 0);
+    s.envs = 32;
+    s.steps_per_env = 24;
+    s.iterations = 30;
+    s.env.episode_s = 2.0;
+    s.ppo.minibatches = 2;
+    s.ppo.desired_kl = 0.02;
+    s.network.init_std = 0.5;
+    let mut t = Trainer::new(&robot, s).unwrap();
+    let (before, _) = t.evaluate().unwrap();
+    for _ in 0..30 {
+        let r = t.iterate().unwrap();
+        assert!(r.kl.is_finite() && r.value_loss.is_finite() && r.learning_rate > 0.0, "{r:?}");
+    }
+    let (after, _) = t.evaluate().unwrap();
+    println!("deterministic return before {before:.1}, after {after:.1} (of at most 100)");
+    assert!(after > 50.0 && after > before + 25.0, "the return went from {before:.1} to {after:.1}");
+    // The stochastic episodes improved too.
+    let first = t.log.iter().find(|r| r.episodes > 0).unwrap().episode_return;
+    let last = t.log.iter().rev().find(|r| r.episodes > 0).unwrap().episode_return;
+    assert!(last > first + 10.0, "stochastic return {first:.1} -> {last:.1}");
+}
+
+#[test]
+fn an_exported_actor_gives_the_trainers_actions_through_tract_and_runs_in_the_policy_runner() {
+    let robot = Robot::wqm().unwrap();
+    let mut t = Trainer::new(&robot, small(Task::Reach, 5)).unwrap();
+    t.iterate().unwrap();
+    t.iterate().unwrap();
+    let (bytes, deploy) = t.export().unwrap();
+    let mut net = Network::from_bytes(&bytes).unwrap();
+    assert_eq!(net.inputs.len(), 1);
+    assert_eq!(net.inputs[0].name, "obs");
+    assert_eq!(net.outputs[0].name, "actions");
+    let mut worst = 0.0f32;
+    for env in t.envs().envs() {
+        let obs = env.observation().to_vec();
+        let expected = t.act_mean(&obs);
+        let got = net.run(&[&obs]).unwrap().swap_remove(0);
+        assert_eq!(got.len(), 22);
+        for (a, b) in got.iter().zip(&expected) {
+            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+        }
+    }
+    assert!(worst < 1e-5, "tract and the trainer differ by {worst:e}");
+    // The deploy TOML beside it and the copy in the metadata are the same contract, and the
+    // runner takes the file as it is.
+    let contract = Contract::from_toml(&deploy, "deploy.toml", &robot).unwrap();
+    assert_eq!(contract.obs_dim, 93);
+    assert_eq!(contract.config, t.contract().config);
+    let mut ctrl = PolicyController::new("trained", &robot, contract, net, None).unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = nalgebra::DVector::zeros(robot.model.nv());
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let cmd = EeCommand { world_from_target: t.envs().envs()[0].target(), eps_ref: 1.0 };
+    let mut tau = vec![0.0; 22];
+    assert_eq!(ctrl.control(&m, &cmd, &mut tau), wqm_models::ControlStatus::Ok);
+    assert!(tau.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn a_fixed_seed_reproduces_a_run_and_a_checkpoint_carries_the_networks() {
+    let robot = Robot::wqm().unwrap();
+    let run = |seed| {
+        let mut t = Trainer::new(&robot, small(Task::Reach, seed)).unwrap();
+        t.iterate().unwrap();
+        t.iterate().unwrap();
+        t
+    };
+    let (a, b, c) = (run(1), run(1), run(2));
+    assert_eq!(a.log_csv(false), b.log_csv(false));
+    assert_ne!(a.log_csv(false), c.log_csv(false));
+    let (ea, eb) = (a.export().unwrap().0, b.export().unwrap().0);
+    assert_eq!(ea, eb, "same seed, same exported bytes");
+    // Through JSON and back: the resumed trainer exports the same actor and keeps the log.
+    let json = serde_json::to_string(&a.checkpoint()).unwrap();
+    let back: wqm_train::Checkpoint = serde_json::from_str(&json).unwrap();
+    let resumed = Trainer::resume(&robot, back, None).unwrap();
+    assert_eq!(resumed.export().unwrap().0, ea);
+    assert_eq!(resumed.iteration, 2);
+    assert_eq!(resumed.log_csv(false), a.log_csv(false));
+    let header = a.log_csv(false).lines().next().unwrap().to_string();
+    assert_eq!(header, wqm_train::LOG_COLUMNS.join(","));
+}
