@@ -7,6 +7,7 @@
 //! OUT/checkpoint.json      the latest checkpoint (--resume OUT/checkpoint.json)
 //! OUT/checkpoints/iter_NNNNN.json   every --checkpoint-every iterations
 //! OUT/actor.onnx           the actor, normaliser inside, deploy TOML in its metadata
+//! OUT/estimator.onnx       a student's history estimator (network.latent_dim > 0)
 //! OUT/deploy.toml          the deploy contract (what `policy:OUT/actor.onnx@OUT/deploy.toml` reads)
 //! ```
 
@@ -102,9 +103,12 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
             write(&args.out.join("checkpoints").join(format!("iter_{:05}.json", t.iteration)), &json)?;
         }
         write(&args.out.join("train_log.csv"), t.log_csv(!args.no_timing))?;
-        let (onnx, deploy) = t.export()?;
-        write(&args.out.join("actor.onnx"), onnx)?;
-        write(&args.out.join("deploy.toml"), deploy)?;
+        let e = t.export()?;
+        write(&args.out.join("actor.onnx"), e.actor)?;
+        if let Some(est) = e.estimator {
+            write(&args.out.join("estimator.onnx"), est)?;
+        }
+        write(&args.out.join("deploy.toml"), e.deploy)?;
         curves_svg(&args.out.join("curves.svg"), &t.log)
     };
     while trainer.iteration < total {

@@ -95,8 +95,10 @@ impl<B: Backend> Mlp<B> {
     }
 }
 
-/// Actor (observation -> action mean), state-independent log standard deviation, critic
-/// (observation and privileged state -> value).
+/// Actor (observation and latent -> action mean), state-independent log standard deviation,
+/// critic (observation and privileged state -> value), and for teacher-student training the
+/// seed's privilege encoder (privileged state -> z) and the student's estimator (history of
+/// observations -> z_hat).
 #[derive(Module, Debug)]
 pub struct ActorCritic<B: Backend> {
     /// The actor.
@@ -105,6 +107,10 @@ pub struct ActorCritic<B: Backend> {
     pub critic: Mlp<B>,
     /// Log standard deviation per action.
     pub log_std: Param<Tensor<B, 1>>,
+    /// Privilege encoder (teacher).
+    pub encoder: Option<Mlp<B>>,
+    /// History estimator (student).
+    pub estimator: Option<Mlp<B>>,
 }
 
 /// Network sizes (TOML, unknown keys refused).
@@ -117,23 +123,76 @@ pub struct NetworkSettings {
     pub critic_hidden: Vec<usize>,
     /// Initial action standard deviation (default 1.0, rsl_rl's `init_noise_std`).
     pub init_std: f64,
+    /// Dimension of the latent z (default 0: a plain actor on the observation; the seed uses
+    /// 32 with its teacher-student scheme).
+    pub latent_dim: usize,
+    /// Hidden layers of the privilege encoder (default 64).
+    pub encoder_hidden: Vec<usize>,
+    /// Hidden layers of the history estimator (default 128, 64).
+    pub estimator_hidden: Vec<usize>,
 }
 
 impl Default for NetworkSettings {
     fn default() -> Self {
-        Self { actor_hidden: vec![256, 128, 64], critic_hidden: vec![256, 128, 64], init_std: 1.0 }
+        Self {
+            actor_hidden: vec![256, 128, 64],
+            critic_hidden: vec![256, 128, 64],
+            init_std: 1.0,
+            latent_dim: 0,
+            encoder_hidden: vec![64],
+            estimator_hidden: vec![128, 64],
+        }
     }
 }
 
+/// Input and output sizes of the networks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    /// Observation.
+    pub obs: usize,
+    /// Critic input (observation and privileged state).
+    pub critic: usize,
+    /// Actions.
+    pub act: usize,
+    /// Privileged state (encoder input).
+    pub privileged: usize,
+    /// History (estimator input).
+    pub history: usize,
+    /// Latent (0: none).
+    pub latent: usize,
+}
+
 impl<B: Backend> ActorCritic<B> {
-    /// Fresh networks for `obs_dim` inputs (actor), `critic_dim` inputs (critic), `act_dim`
-    /// actions.
-    pub fn new(settings: &NetworkSettings, obs_dim: usize, critic_dim: usize, act_dim: usize, rng: &mut ChaCha8Rng, device: &B::Device) -> Self {
+    /// Fresh networks of the sizes `d` (the latent's from `settings`).
+    pub fn new(settings: &NetworkSettings, d: Dims, rng: &mut ChaCha8Rng, device: &B::Device) -> Self {
         let dims = |input: usize, hidden: &[usize], out: usize| -> Vec<usize> { std::iter::once(input).chain(hidden.iter().copied()).chain(std::iter::once(out)).collect() };
-        let actor = Mlp::new(&dims(obs_dim, &settings.actor_hidden, act_dim), rng, device);
-        let critic = Mlp::new(&dims(critic_dim, &settings.critic_hidden, 1), rng, device);
-        let log_std = Param::from_tensor(Tensor::from_data(TensorData::new(vec![settings.init_std.ln() as f32; act_dim], [act_dim]), device));
-        Self { actor, critic, log_std }
+        let actor = Mlp::new(&dims(d.obs + d.latent, &settings.actor_hidden, d.act), rng, device);
+        let critic = Mlp::new(&dims(d.critic, &settings.critic_hidden, 1), rng, device);
+        let log_std = Param::from_tensor(Tensor::from_data(TensorData::new(vec![settings.init_std.ln() as f32; d.act], [d.act]), device));
+        let (encoder, estimator) = if d.latent > 0 {
+            (
+                Some(Mlp::new(&dims(d.privileged, &settings.encoder_hidden, d.latent), rng, device)),
+                Some(Mlp::new(&dims(d.history, &settings.estimator_hidden, d.latent), rng, device)),
+            )
+        } else {
+            (None, None)
+        };
+        Self { actor, critic, log_std, encoder, estimator }
+    }
+
+    /// The actor's mean for a batch: `actor([obs, z])`, z from the encoder (teacher) or the
+    /// estimator (student, `student = true`), none without a latent. The student's z carries no
+    /// gradient into the estimator (it learns by its own loss only).
+    pub fn mean(&self, obs: Tensor<B, 2>, privileged: Tensor<B, 2>, history: Tensor<B, 2>, student: bool) -> Tensor<B, 2> {
+        let z = match (&self.encoder, &self.estimator, student) {
+            (_, Some(est), true) => Some(est.forward(history).detach()),
+            (Some(enc), _, _) => Some(enc.forward(privileged)),
+            _ => None,
+        };
+        match z {
+            Some(z) => self.actor.forward(Tensor::cat(vec![obs, z], 1)),
+            None => self.actor.forward(obs),
+        }
     }
 }
 
@@ -144,6 +203,10 @@ pub struct Rollout {
     pub obs: Vec<f32>,
     /// Critic inputs, `critic_dim` per sample.
     pub critic_obs: Vec<f32>,
+    /// Normalised privileged states, `privileged` per sample (with a latent).
+    pub privileged: Vec<f32>,
+    /// Normalised histories, `history` per sample (with a latent).
+    pub history: Vec<f32>,
     /// Actions taken, `act_dim` per sample.
     pub actions: Vec<f32>,
     /// Log-probability of each action under the rollout policy.
@@ -175,6 +238,8 @@ pub struct UpdateStats {
     pub lr: f64,
     /// Mean action standard deviation.
     pub std: f64,
+    /// Mean estimator loss `||z_hat - sg[z]||^2` (0 without a latent).
+    pub estimator: f64,
 }
 
 /// The networks, the optimiser and the learning-rate schedule.
@@ -187,8 +252,10 @@ pub struct Learner {
     /// PPO settings.
     pub ppo: PpoSettings,
     device: <TrainBackend as Backend>::Device,
-    /// Dimensions: observation, critic input, action.
-    pub dims: (usize, usize, usize),
+    /// Network sizes.
+    pub dims: Dims,
+    /// The actor takes the estimator's z_hat (student phase) instead of the encoder's z.
+    pub student: bool,
 }
 
 impl std::fmt::Debug for Learner {
@@ -213,40 +280,57 @@ const LN_2PI: f32 = 1.837_877_1;
 
 impl Learner {
     /// A learner around `model`.
-    pub fn new(model: ActorCritic<TrainBackend>, ppo: PpoSettings, dims: (usize, usize, usize)) -> Self {
+    pub fn new(model: ActorCritic<TrainBackend>, ppo: PpoSettings, dims: Dims) -> Self {
         let optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(ppo.max_grad_norm as f32))).init();
         let lr = AdaptiveLr { lr: ppo.learning_rate, desired_kl: ppo.desired_kl };
-        Self { model, optim, lr, ppo, device: Default::default(), dims }
+        Self { model, optim, lr, ppo, device: Default::default(), dims, student: false }
     }
 
     /// Action means and values for a batch of `n` samples (no gradients), and the standard
-    /// deviation per action.
-    pub fn act(&self, obs: &[f32], critic_obs: &[f32], n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        let (od, cd, _) = self.dims;
+    /// deviation per action; `privileged` and `history` are read only with a latent.
+    pub fn act(&self, obs: &[f32], critic_obs: &[f32], privileged: &[f32], history: &[f32], n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let m = self.model.valid();
-        let d = Default::default();
-        let mu = to_vec(m.actor.forward(tensor2::<InferBackend>(obs, n, od, &d)));
-        let v = to_vec(m.critic.forward(tensor2::<InferBackend>(critic_obs, n, cd, &d)));
+        let mu = self.mean_with(&m, obs, privileged, history, n);
+        let v = to_vec(m.critic.forward(tensor2::<InferBackend>(critic_obs, n, self.dims.critic, &Default::default())));
         let std = to_vec(m.log_std.val().exp());
         (mu, v, std)
     }
 
-    /// Action means of a batch of `n` normalised observations (no gradients).
-    pub fn actor_mean(&self, obs: &[f32], n: usize) -> Vec<f32> {
+    fn mean_with(&self, m: &ActorCritic<InferBackend>, obs: &[f32], privileged: &[f32], history: &[f32], n: usize) -> Vec<f32> {
+        let d = Default::default();
+        let Dims { obs: od, privileged: pd, history: hd, latent, .. } = self.dims;
+        let (p, h) = if latent > 0 {
+            (tensor2::<InferBackend>(privileged, n, pd, &d), tensor2::<InferBackend>(history, n, hd, &d))
+        } else {
+            (Tensor::zeros([n, 1], &d), Tensor::zeros([n, 1], &d))
+        };
+        to_vec(m.mean(tensor2::<InferBackend>(obs, n, od, &d), p, h, self.student))
+    }
+
+    /// Action means of a batch of `n` normalised inputs (no gradients).
+    pub fn actor_mean(&self, obs: &[f32], privileged: &[f32], history: &[f32], n: usize) -> Vec<f32> {
+        self.mean_with(&self.model.valid(), obs, privileged, history, n)
+    }
+
+    /// The estimator's z_hat for a batch of normalised histories (empty without a latent).
+    pub fn estimate(&self, history: &[f32], n: usize) -> Vec<f32> {
         let m = self.model.valid();
-        to_vec(m.actor.forward(tensor2::<InferBackend>(obs, n, self.dims.0, &Default::default())))
+        match &m.estimator {
+            Some(e) => to_vec(e.forward(tensor2::<InferBackend>(history, n, self.dims.history, &Default::default()))),
+            None => Vec::new(),
+        }
     }
 
     /// Values of a batch (no gradients).
     pub fn values(&self, critic_obs: &[f32], n: usize) -> Vec<f32> {
         let m = self.model.valid();
         let d = Default::default();
-        to_vec(m.critic.forward(tensor2::<InferBackend>(critic_obs, n, self.dims.1, &d)))
+        to_vec(m.critic.forward(tensor2::<InferBackend>(critic_obs, n, self.dims.critic, &d)))
     }
 
     /// PPO epochs over `rollout` in shuffled minibatches drawn from `rng`.
     pub fn update(&mut self, rollout: &Rollout, rng: &mut ChaCha8Rng) -> UpdateStats {
-        let (od, cd, ad) = self.dims;
+        let Dims { obs: od, critic: cd, act: ad, privileged: pd, history: hd, latent } = self.dims;
         let n = rollout.values.len();
         let mb = self.ppo.minibatches.max(1);
         let size = (n / mb).max(1);
@@ -272,8 +356,18 @@ impl Learner {
                 let ret = tensor1::<TrainBackend>(&gather(&rollout.returns, 1), &d);
                 let old_v = tensor1::<TrainBackend>(&gather(&rollout.values, 1), &d);
                 let old_mu = gather(&rollout.mu, ad);
-
-                let mu = self.model.actor.forward(obs);
+                let (privileged, history) = if latent > 0 {
+                    (tensor2::<TrainBackend>(&gather(&rollout.privileged, pd), b, pd, &d), tensor2::<TrainBackend>(&gather(&rollout.history, hd), b, hd, &d))
+                } else {
+                    (Tensor::zeros([b, 1], &d), Tensor::zeros([b, 1], &d))
+                };
+                // The estimator learns z from the history: mean ||z_hat - sg[z]||^2 (the seed's
+                // student loss), trained alongside PPO from the start.
+                let estimator_loss = match (&self.model.encoder, &self.model.estimator) {
+                    (Some(enc), Some(est)) => Some((est.forward(history.clone()) - enc.forward(privileged.clone()).detach()).powf_scalar(2.0).sum_dim(1).mean()),
+                    _ => None,
+                };
+                let mu = self.model.mean(obs, privileged, history, self.student);
                 let log_std = self.model.log_std.val();
                 let std = log_std.clone().exp();
                 let z = (actions - mu.clone()) / std.clone().unsqueeze::<2>();
@@ -291,7 +385,11 @@ impl Learner {
                     (v - ret).powf_scalar(2.0).mean()
                 };
                 let entropy = log_std.sum() + 0.5 * ad as f32 * (1.0 + LN_2PI);
-                let loss = surrogate.clone() + value_loss.clone().mul_scalar(self.ppo.value_loss_coef as f32) - entropy.clone().mul_scalar(self.ppo.entropy_coef as f32);
+                let mut loss = surrogate.clone() + value_loss.clone().mul_scalar(self.ppo.value_loss_coef as f32) - entropy.clone().mul_scalar(self.ppo.entropy_coef as f32);
+                if let Some(e) = estimator_loss {
+                    stats.estimator += to_vec(e.clone().inner())[0] as f64;
+                    loss = loss + e;
+                }
 
                 // KL of the rollout policy to the current one on this minibatch (before the
                 // step), driving the learning rate as rsl_rl does.
@@ -318,6 +416,7 @@ impl Learner {
         stats.value /= c;
         stats.entropy /= c;
         stats.kl /= c;
+        stats.estimator /= c;
         stats.lr = self.lr.lr;
         let std = to_vec(self.model.log_std.val().inner().exp());
         stats.std = std.iter().map(|&s| s as f64).sum::<f64>() / std.len().max(1) as f64;

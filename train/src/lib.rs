@@ -19,5 +19,5 @@ pub mod ppo;
 pub mod trainer;
 
 pub use env::{Env, EnvSettings, StepOutcome, Task, VecEnv, PRIVILEGED_DIM};
-pub use trainer::{actor_contract, export_actor, read_checkpoint, Checkpoint, LogRow, TrainSettings, Trainer, LOG_COLUMNS};
+pub use trainer::{actor_contract, export_actor, read_checkpoint, student_contract, Checkpoint, Export, LogRow, TrainSettings, Trainer, LATENT_TENSOR, LOG_COLUMNS};
 pub use ppo::{bootstrap_timeouts, gae, gaussian_kl, normalize_advantages, surrogate_loss, value_loss, AdaptiveLr, Normalizer, PpoSettings};

@@ -24,6 +24,9 @@ pub struct MlpExport<'a> {
     pub layers: &'a [Layer],
     /// Normaliser mean and `std + eps` per input (`None`: no normalisation in the graph).
     pub normalizer: Option<(&'a [f32], &'a [f32])>,
+    /// A second input (name, features) concatenated after the normalised first one (the
+    /// latent z of a student's actor).
+    pub extra_input: Option<(&'a str, usize)>,
     /// Metadata entries (for example `deploy_toml`).
     pub metadata: &'a [(String, String)],
 }
@@ -78,7 +81,8 @@ pub fn export_mlp(e: &MlpExport<'_>) -> Result<Vec<u8>, String> {
             return Err(format!("layer {k} has a non-finite parameter ({x})"));
         }
     }
-    let inputs = first.0;
+    let extra = e.extra_input.map_or(0, |(_, d)| d);
+    let inputs = first.0.checked_sub(extra).ok_or_else(|| format!("the first layer takes {} inputs, fewer than the extra input's {extra}", first.0))?;
     let mut nodes = Vec::new();
     let mut inits = Vec::new();
     let mut h = e.input.to_string();
@@ -91,6 +95,11 @@ pub fn export_mlp(e: &MlpExport<'_>) -> Result<Vec<u8>, String> {
         nodes.push(node("Sub", &[&h, "obs_mean"], "obs_centred", vec![]));
         nodes.push(node("Div", &["obs_centred", "obs_std"], "obs_normalised", vec![]));
         h = "obs_normalised".to_string();
+    }
+    if let Some((name, _)) = e.extra_input {
+        let axis = AttributeProto { name: "axis".to_string(), r#type: AttributeType::Int as i32, i: 1, ..Default::default() };
+        nodes.push(node("Concat", &[&h, name], "actor_input", vec![axis]));
+        h = "actor_input".to_string();
     }
     let last = e.layers.len() - 1;
     for (k, (i, o, w, b)) in e.layers.iter().enumerate() {
@@ -111,7 +120,7 @@ pub fn export_mlp(e: &MlpExport<'_>) -> Result<Vec<u8>, String> {
         name: "wqm_actor".to_string(),
         node: nodes,
         initializer: inits,
-        input: vec![value_info(e.input, inputs)],
+        input: std::iter::once(value_info(e.input, inputs)).chain(e.extra_input.map(|(n, d)| value_info(n, d))).collect(),
         output: vec![value_info(e.output, e.layers[last].1)],
         ..Default::default()
     };

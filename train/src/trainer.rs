@@ -18,7 +18,7 @@ use wqm_models::Robot;
 use wqm_policy::Contract;
 
 use crate::env::{EnvSettings, EpisodeInfo, VecEnv, PRIVILEGED_DIM};
-use crate::learner::{ActorCritic, Learner, Mlp, NetworkSettings, Rollout, UpdateStats};
+use crate::learner::{ActorCritic, Dims, Learner, Mlp, NetworkSettings, Rollout, UpdateStats};
 use crate::onnx::{export_mlp, Layer, MlpExport};
 use crate::ppo::{bootstrap_timeouts, gae, normalize_advantages, Normalizer, PpoSettings};
 
@@ -39,6 +39,10 @@ pub struct TrainSettings {
     /// Entropy coefficient at the last iteration; it decays linearly from
     /// `ppo.entropy_coef` (default 0.001; the seed decays it over training).
     pub entropy_coef_final: f64,
+    /// With a latent (`network.latent_dim > 0`): the iteration from which the actor takes the
+    /// estimator's z_hat instead of the privilege encoder's z (the seed's student phase,
+    /// fine-tuned with PPO). Default: three quarters of `iterations`.
+    pub student_from: Option<usize>,
     /// The environments.
     pub env: EnvSettings,
     /// PPO.
@@ -56,6 +60,7 @@ impl Default for TrainSettings {
             iterations: 500,
             checkpoint_every: 50,
             entropy_coef_final: 0.001,
+            student_from: None,
             env: EnvSettings::default(),
             ppo: PpoSettings::default(),
             network: NetworkSettings::default(),
@@ -63,7 +68,7 @@ impl Default for TrainSettings {
     }
 }
 
-/// The deploy contract of the trained actor: the seed's observation (81 terms plus the
+/// The deploy contract of a plain trained actor: the seed's observation (81 terms plus the
 /// command), no history, the robot's PD gains.
 pub fn actor_contract(robot: &Robot) -> Result<Contract> {
     let mut c = Contract::seed_default(robot).map_err(|e| anyhow::anyhow!("{e}"))?.config;
@@ -72,6 +77,15 @@ pub fn actor_contract(robot: &Robot) -> Result<Contract> {
     c.tensors.history = None;
     Contract::resolve(c, robot).map_err(|e| anyhow::anyhow!("{e}"))
 }
+
+/// The deploy contract of a student: the seed's, with its 10 frames of history for the
+/// estimator (`history` -> `z`, a second ONNX file) and the actor taking `obs` and `z`.
+pub fn student_contract(robot: &Robot) -> Result<Contract> {
+    Contract::seed_default(robot).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Name of the latent tensor between the estimator and the actor.
+pub const LATENT_TENSOR: &str = "z";
 
 /// One row of the training log.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -136,6 +150,11 @@ pub struct LogRow {
     /// Mean terrain curriculum level.
     #[serde(with = "nan_as_null")]
     pub terrain_level: f64,
+    /// Mean estimator loss `||z_hat - sg[z]||^2` (0 without a latent).
+    #[serde(with = "nan_as_null")]
+    pub estimator_loss: f64,
+    /// 1 in the student phase.
+    pub student: u8,
     /// Wall time of the rollout, s.
     #[serde(with = "nan_as_null")]
     pub rollout_s: f64,
@@ -187,6 +206,8 @@ pub const LOG_COLUMNS: &[&str] = &[
     "learning_rate",
     "action_std",
     "terrain_level",
+    "estimator_loss",
+    "student",
     "rollout_s",
     "update_s",
     "env_steps_per_s",
@@ -197,7 +218,7 @@ impl LogRow {
     pub fn to_csv(&self, timing: bool) -> String {
         let t = |x: f64| if timing { format!("{x:.4}") } else { "0".to_string() };
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.env_steps,
             self.mean_reward,
@@ -219,6 +240,8 @@ impl LogRow {
             self.learning_rate,
             self.action_std,
             self.terrain_level,
+            self.estimator_loss,
+            self.student,
             t(self.rollout_s),
             t(self.update_s),
             t(self.env_steps_per_s)
@@ -241,6 +264,12 @@ pub struct Checkpoint {
     pub critic: Vec<Layer>,
     /// Log standard deviation per action.
     pub log_std: Vec<f32>,
+    /// Privilege encoder layers (with a latent).
+    pub encoder: Option<Vec<Layer>>,
+    /// Estimator layers (with a latent).
+    pub estimator: Option<Vec<Layer>>,
+    /// History normaliser (with a latent).
+    pub history_normalizer: Option<Normalizer>,
     /// Observation normaliser.
     pub obs_normalizer: Normalizer,
     /// Critic-input normaliser.
@@ -249,6 +278,25 @@ pub struct Checkpoint {
     pub learning_rate: f64,
     /// The log so far.
     pub log: Vec<LogRow>,
+}
+
+/// Normalised network inputs of all environments.
+struct Inputs {
+    obs: Vec<f32>,
+    critic: Vec<f32>,
+    privileged: Vec<f32>,
+    history: Vec<f32>,
+}
+
+/// The files of an exported policy.
+#[derive(Clone, Debug)]
+pub struct Export {
+    /// The actor (`obs`, and `z` for a student, -> `actions`).
+    pub actor: Vec<u8>,
+    /// The student's estimator (`history` -> `z`), with a latent.
+    pub estimator: Option<Vec<u8>>,
+    /// The deploy TOML.
+    pub deploy: String,
 }
 
 /// A training run in progress.
@@ -263,6 +311,8 @@ pub struct Trainer {
     pub obs_normalizer: Normalizer,
     /// Normaliser of the critic's input (observation and privileged state).
     pub critic_normalizer: Normalizer,
+    /// Normaliser of the history (exported into the estimator graph; with a latent).
+    pub history_normalizer: Normalizer,
     /// Iterations done.
     pub iteration: usize,
     /// Environment steps done.
@@ -296,15 +346,18 @@ impl Trainer {
         if settings.envs == 0 || settings.steps_per_env == 0 {
             bail!("envs and steps_per_env must be at least 1 (got {} and {})", settings.envs, settings.steps_per_env);
         }
-        let contract = actor_contract(robot)?;
+        let latent = settings.network.latent_dim;
+        let contract = if latent > 0 { student_contract(robot)? } else { actor_contract(robot)? };
         let envs = VecEnv::new(robot, &contract, &settings.env, settings.envs, settings.seed).map_err(anyhow::Error::msg).context("environment settings")?;
         let (od, ad) = (envs.obs_dim, envs.act_dim);
-        let cd = od + PRIVILEGED_DIM;
-        let model = ActorCritic::new(&settings.network, od, cd, ad, &mut stream(settings.seed, 999_999), &Default::default());
-        let learner = Learner::new(model, settings.ppo.clone(), (od, cd, ad));
+        let hd = contract.config.history_length * contract.history_frame_dim;
+        let dims = Dims { obs: od, critic: od + PRIVILEGED_DIM, act: ad, privileged: PRIVILEGED_DIM, history: hd, latent };
+        let model = ActorCritic::new(&settings.network, dims, &mut stream(settings.seed, 999_999), &Default::default());
+        let learner = Learner::new(model, settings.ppo.clone(), dims);
         Ok(Self {
             obs_normalizer: Normalizer::new(od),
-            critic_normalizer: Normalizer::new(cd),
+            critic_normalizer: Normalizer::new(dims.critic),
+            history_normalizer: Normalizer::new(hd),
             iteration: 0,
             env_steps: 0,
             log: Vec::new(),
@@ -331,6 +384,13 @@ impl Trainer {
             burn::tensor::TensorData::new(checkpoint.log_std.clone(), [checkpoint.log_std.len()]),
             &d,
         ));
+        if let (Some(e), Some(s)) = (&checkpoint.encoder, &checkpoint.estimator) {
+            t.learner.model.encoder = Some(Mlp::import(e, &d));
+            t.learner.model.estimator = Some(Mlp::import(s, &d));
+        }
+        if let Some(h) = checkpoint.history_normalizer {
+            t.history_normalizer = h;
+        }
         t.learner.lr.lr = checkpoint.learning_rate;
         t.obs_normalizer = checkpoint.obs_normalizer;
         t.critic_normalizer = checkpoint.critic_normalizer;
@@ -350,13 +410,25 @@ impl Trainer {
         &self.envs
     }
 
-    /// Normalised actor and critic inputs of the current states.
-    fn inputs(&mut self, update: bool) -> (Vec<f32>, Vec<f32>) {
+    /// Normalised inputs of the current states: observation, critic input, privileged state and
+    /// history (the last two empty without a latent).
+    fn inputs(&mut self, update: bool) -> Inputs {
         let n = self.envs.len();
-        let (od, cd, _) = self.learner.dims;
+        let Dims { obs: od, critic: cd, history: hd, latent, .. } = self.learner.dims;
         let mut raw = vec![0.0f32; n * od];
         let mut privileged = vec![0.0f32; n * PRIVILEGED_DIM];
         self.envs.observations(&mut raw, &mut privileged);
+        let mut history = Vec::new();
+        if latent > 0 {
+            let mut h64: Vec<f64> = self.envs.envs().iter().flat_map(|e| e.io().history().iter().map(|&x| x as f64)).collect();
+            if update {
+                self.history_normalizer.update(&h64);
+            }
+            for x in h64.chunks_mut(hd) {
+                self.history_normalizer.normalize(x);
+            }
+            history = h64.iter().map(|&x| x as f32).collect();
+        }
         let mut obs64: Vec<f64> = raw.iter().map(|&x| x as f64).collect();
         let mut critic64 = Vec::with_capacity(n * cd);
         for i in 0..n {
@@ -373,15 +445,19 @@ impl Trainer {
         for x in critic64.chunks_mut(cd) {
             self.critic_normalizer.normalize(x);
         }
-        (obs64.iter().map(|&x| x as f32).collect(), critic64.iter().map(|&x| x as f32).collect())
+        let critic: Vec<f32> = critic64.iter().map(|&x| x as f32).collect();
+        let privileged = if latent > 0 { (0..n).flat_map(|i| critic[i * cd + od..(i + 1) * cd].iter().copied()).collect() } else { Vec::new() };
+        Inputs { obs: obs64.iter().map(|&x| x as f32).collect(), critic, privileged, history }
     }
 
     /// One iteration: rollout, advantages, update; returns its log row.
     pub fn iterate(&mut self) -> Result<LogRow> {
         let s = &self.settings;
         let (n, steps) = (self.envs.len(), s.steps_per_env);
-        let (_, _, ad) = self.learner.dims;
+        let ad = self.learner.dims.act;
         let mut rng = stream(s.seed, 1_000_000 + self.iteration as u64);
+        let student_from = s.student_from.unwrap_or(s.iterations * 3 / 4);
+        self.learner.student = self.learner.dims.latent > 0 && self.iteration >= student_from;
         // Entropy coefficient: linear from the initial value to the final one.
         let frac = if s.iterations > 1 { (self.iteration as f64 / (s.iterations - 1) as f64).min(1.0) } else { 1.0 };
         self.learner.ppo.entropy_coef = s.ppo.entropy_coef + frac * (s.entropy_coef_final - s.ppo.entropy_coef);
@@ -394,8 +470,8 @@ impl Trainer {
         let mut timeouts = Vec::with_capacity(n * steps);
         let mut episodes: Vec<EpisodeInfo> = Vec::new();
         for _ in 0..steps {
-            let (obs, cobs) = self.inputs(true);
-            let (mu, values, std) = self.learner.act(&obs, &cobs, n);
+            let Inputs { obs, critic: cobs, privileged, history } = self.inputs(true);
+            let (mu, values, std) = self.learner.act(&obs, &cobs, &privileged, &history, n);
             let mut actions = vec![0.0f32; n * ad];
             for (i, a) in actions.iter_mut().enumerate() {
                 *a = mu[i] + std[i % ad] * normal(&mut rng) as f32;
@@ -416,13 +492,15 @@ impl Trainer {
             }
             ro.obs.extend_from_slice(&obs);
             ro.critic_obs.extend_from_slice(&cobs);
+            ro.privileged.extend_from_slice(&privileged);
+            ro.history.extend_from_slice(&history);
             ro.actions.extend_from_slice(&actions);
             ro.mu.extend_from_slice(&mu);
             ro.values.extend_from_slice(&values);
             ro.std = std;
         }
-        let (_, last_cobs) = self.inputs(false);
-        let last_values: Vec<f64> = self.learner.values(&last_cobs, n).iter().map(|&v| v as f64).collect();
+        let last = self.inputs(false);
+        let last_values: Vec<f64> = self.learner.values(&last.critic, n).iter().map(|&v| v as f64).collect();
         let values64: Vec<f64> = ro.values.iter().map(|&v| v as f64).collect();
         let mean_reward = rewards.iter().sum::<f64>() / rewards.len().max(1) as f64;
         bootstrap_timeouts(&mut rewards, &values64, &timeouts, gamma);
@@ -468,6 +546,8 @@ impl Trainer {
             learning_rate: stats.lr,
             action_std: stats.std,
             terrain_level: self.envs.envs().iter().map(|e| e.level() as f64).sum::<f64>() / n as f64,
+            estimator_loss: stats.estimator,
+            student: u8::from(self.learner.student),
             rollout_s,
             update_s,
             env_steps_per_s: (n * steps) as f64 / (rollout_s + update_s).max(1e-9),
@@ -484,8 +564,8 @@ impl Trainer {
         let n = self.envs.len();
         let mut done: Vec<Option<EpisodeInfo>> = vec![None; n];
         while done.iter().any(|d| d.is_none()) {
-            let (obs, cobs) = self.inputs(false);
-            let (mu, _, _) = self.learner.act(&obs, &cobs, n);
+            let x = self.inputs(false);
+            let mu = self.learner.actor_mean(&x.obs, &x.privileged, &x.history, n);
             let outcomes = self.envs.step(&mu).map_err(anyhow::Error::msg)?;
             for (d, o) in done.iter_mut().zip(outcomes) {
                 if d.is_none() {
@@ -500,12 +580,17 @@ impl Trainer {
         Ok((ret, success))
     }
 
-    /// The deterministic action (the mean) for one raw observation, normalised as in training.
-    pub fn act_mean(&self, raw_obs: &[f32]) -> Vec<f32> {
-        let mut x: Vec<f64> = raw_obs.iter().map(|&v| v as f64).collect();
-        self.obs_normalizer.normalize(&mut x);
-        let x: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        self.learner.actor_mean(&x, 1)
+    /// The deterministic action (the mean) of the deployed policy for environment `i`'s
+    /// current observation and history, normalised as in training (a student's actor takes the
+    /// estimator's z_hat, whatever the phase).
+    pub fn act_mean(&mut self, i: usize) -> Vec<f32> {
+        let x = self.inputs(false);
+        let Dims { obs: od, history: hd, latent, .. } = self.learner.dims;
+        let student = std::mem::replace(&mut self.learner.student, latent > 0);
+        let h = if latent > 0 { &x.history[i * hd..(i + 1) * hd] } else { &[][..] };
+        let mu = self.learner.actor_mean(&x.obs[i * od..(i + 1) * od], &[0.0; PRIVILEGED_DIM], h, 1);
+        self.learner.student = student;
+        mu
     }
 
     /// The state to save.
@@ -518,6 +603,9 @@ impl Trainer {
             actor: m.actor.export(),
             critic: m.critic.export(),
             log_std: m.log_std.val().into_data().to_vec::<f32>().unwrap_or_default(),
+            encoder: m.encoder.as_ref().map(|e| e.export()),
+            estimator: m.estimator.as_ref().map(|e| e.export()),
+            history_normalizer: (self.learner.dims.latent > 0).then(|| self.history_normalizer.clone()),
             obs_normalizer: self.obs_normalizer.clone(),
             critic_normalizer: self.critic_normalizer.clone(),
             learning_rate: self.learner.lr.lr,
@@ -525,9 +613,9 @@ impl Trainer {
         }
     }
 
-    /// The actor as ONNX bytes (normaliser inside, deploy TOML in the metadata) and the deploy
+    /// The policy as ONNX (normalisers inside, deploy TOML in the metadata) and its deploy
     /// TOML.
-    pub fn export(&self) -> Result<(Vec<u8>, String)> {
+    pub fn export(&self) -> Result<Export> {
         export_actor(&self.checkpoint(), &self.contract)
     }
 
@@ -543,21 +631,35 @@ impl Trainer {
     }
 }
 
-/// The actor of `checkpoint` as ONNX bytes under `contract`, and the deploy TOML.
-pub fn export_actor(checkpoint: &Checkpoint, contract: &Contract) -> Result<(Vec<u8>, String)> {
+/// The policy of `checkpoint` under `contract`: the actor (and a student's estimator) as ONNX,
+/// and the deploy TOML.
+pub fn export_actor(checkpoint: &Checkpoint, contract: &Contract) -> Result<Export> {
     let deploy = toml::to_string(&contract.config).context("deploy TOML")?;
-    let n = &checkpoint.obs_normalizer;
-    let mean: Vec<f32> = n.mean.iter().map(|&m| m as f32).collect();
-    let scale: Vec<f32> = n.var.iter().map(|&v| (v.sqrt() + n.eps) as f32).collect();
-    let bytes = export_mlp(&MlpExport {
+    let scales = |n: &Normalizer| -> (Vec<f32>, Vec<f32>) { (n.mean.iter().map(|&m| m as f32).collect(), n.var.iter().map(|&v| (v.sqrt() + n.eps) as f32).collect()) };
+    let (mean, scale) = scales(&checkpoint.obs_normalizer);
+    let metadata = [("deploy_toml".to_string(), deploy.clone()), ("iteration".to_string(), checkpoint.iteration.to_string())];
+    let latent = checkpoint.estimator.as_ref().and_then(|l| l.last()).map(|l| l.1);
+    let actor = export_mlp(&MlpExport {
         input: &contract.config.tensors.obs,
         output: &contract.config.tensors.actions,
         layers: &checkpoint.actor,
         normalizer: Some((&mean, &scale)),
-        metadata: &[("deploy_toml".to_string(), deploy.clone()), ("iteration".to_string(), checkpoint.iteration.to_string())],
+        extra_input: latent.map(|d| (LATENT_TENSOR, d)),
+        metadata: &metadata,
     })
     .map_err(anyhow::Error::msg)?;
-    Ok((bytes, deploy))
+    let estimator = match (&checkpoint.estimator, &checkpoint.history_normalizer) {
+        (Some(layers), Some(h)) => {
+            let (hm, hs) = scales(h);
+            let input = contract.config.tensors.history.as_deref().unwrap_or("history");
+            Some(
+                export_mlp(&MlpExport { input, output: LATENT_TENSOR, layers, normalizer: Some((&hm, &hs)), extra_input: None, metadata: &metadata[1..] })
+                    .map_err(anyhow::Error::msg)?,
+            )
+        }
+        _ => None,
+    };
+    Ok(Export { actor, estimator, deploy })
 }
 
 /// Reads a checkpoint file.

@@ -17,7 +17,7 @@ fn small(task: Task, seed: u64) -> TrainSettings {
         steps_per_env: 16,
         iterations: 2,
         env,
-        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![64, 32], init_std: 1.0 },
+        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![64, 32], init_std: 1.0, ..NetworkSettings::default() },
         ..TrainSettings::default()
     }
 }
@@ -94,15 +94,17 @@ fn an_exported_actor_gives_the_trainers_actions_through_tract_and_runs_in_the_po
     let mut t = Trainer::new(&robot, small(Task::Reach, 5)).unwrap();
     t.iterate().unwrap();
     t.iterate().unwrap();
-    let (bytes, deploy) = t.export().unwrap();
-    let mut net = Network::from_bytes(&bytes).unwrap();
+    let e = t.export().unwrap();
+    assert!(e.estimator.is_none());
+    let deploy = e.deploy;
+    let mut net = Network::from_bytes(&e.actor).unwrap();
     assert_eq!(net.inputs.len(), 1);
     assert_eq!(net.inputs[0].name, "obs");
     assert_eq!(net.outputs[0].name, "actions");
     let mut worst = 0.0f32;
-    for env in t.envs().envs() {
-        let obs = env.observation().to_vec();
-        let expected = t.act_mean(&obs);
+    for i in 0..t.envs().len() {
+        let obs = t.envs().envs()[i].observation().to_vec();
+        let expected = t.act_mean(i);
         let got = net.run(&[&obs]).unwrap().swap_remove(0);
         assert_eq!(got.len(), 22);
         for (a, b) in got.iter().zip(&expected) {
@@ -139,15 +141,62 @@ fn a_fixed_seed_reproduces_a_run_and_a_checkpoint_carries_the_networks() {
     let (a, b, c) = (run(1), run(1), run(2));
     assert_eq!(a.log_csv(false), b.log_csv(false));
     assert_ne!(a.log_csv(false), c.log_csv(false));
-    let (ea, eb) = (a.export().unwrap().0, b.export().unwrap().0);
+    let (ea, eb) = (a.export().unwrap().actor, b.export().unwrap().actor);
     assert_eq!(ea, eb, "same seed, same exported bytes");
     // Through JSON and back: the resumed trainer exports the same actor and keeps the log.
     let json = serde_json::to_string(&a.checkpoint()).unwrap();
     let back: wqm_train::Checkpoint = serde_json::from_str(&json).unwrap();
     let resumed = Trainer::resume(&robot, back, None).unwrap();
-    assert_eq!(resumed.export().unwrap().0, ea);
+    assert_eq!(resumed.export().unwrap().actor, ea);
     assert_eq!(resumed.iteration, 2);
     assert_eq!(resumed.log_csv(false), a.log_csv(false));
     let header = a.log_csv(false).lines().next().unwrap().to_string();
     assert_eq!(header, wqm_train::LOG_COLUMNS.join(","));
+}
+
+/// The seed's teacher-student scheme, small: the teacher's actor takes z from the privilege
+/// encoder, the student's the estimator's z_hat from 10 frames of history; the export is the
+/// student as two files (estimator `history -> z`, actor `obs, z -> actions`) that tract runs
+/// to the trainer's actions, and that the runner loads as a two-file policy.
+#[test]
+fn a_teacher_student_run_exports_a_two_file_student_that_the_runner_loads() {
+    let robot = Robot::wqm().unwrap();
+    let mut s = small(Task::Reach, 7);
+    s.network.latent_dim = 8;
+    s.network.encoder_hidden = vec![16];
+    s.network.estimator_hidden = vec![32];
+    s.iterations = 3;
+    s.student_from = Some(2);
+    let mut t = Trainer::new(&robot, s).unwrap();
+    let r1 = t.iterate().unwrap();
+    assert_eq!(r1.student, 0);
+    assert!(r1.estimator_loss > 0.0 && r1.estimator_loss.is_finite(), "{r1:?}");
+    t.iterate().unwrap();
+    let r3 = t.iterate().unwrap();
+    assert_eq!(r3.student, 1);
+    let e = t.export().unwrap();
+    let est_bytes = e.estimator.clone().expect("a student has an estimator");
+    let mut actor = Network::from_bytes(&e.actor).unwrap();
+    let mut est = Network::from_bytes(&est_bytes).unwrap();
+    assert_eq!(actor.inputs.iter().map(|i| (i.name.as_str(), i.features)).collect::<Vec<_>>(), vec![("obs", 93), ("z", 8)]);
+    assert_eq!((est.inputs[0].name.as_str(), est.inputs[0].features, est.outputs[0].name.as_str()), ("history", 810, "z"));
+    let mut worst = 0.0f32;
+    for i in 0..t.envs().len() {
+        let env = &t.envs().envs()[i];
+        let (obs, hist) = (env.observation().to_vec(), env.io().history().to_vec());
+        let expected = t.act_mean(i);
+        let z = est.run(&[&hist]).unwrap().swap_remove(0);
+        let got = actor.run(&[&obs, &z]).unwrap().swap_remove(0);
+        for (a, b) in got.iter().zip(&expected) {
+            worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+        }
+    }
+    assert!(worst < 1e-5, "tract and the trainer differ by {worst:e}");
+    let contract = Contract::from_toml(&e.deploy, "deploy.toml", &robot).unwrap();
+    assert_eq!(contract.config.history_length, 10);
+    PolicyController::new("student", &robot, contract, actor, Some(est)).unwrap();
+    // The checkpoint carries encoder, estimator and the history normaliser.
+    let back: wqm_train::Checkpoint = serde_json::from_str(&serde_json::to_string(&t.checkpoint()).unwrap()).unwrap();
+    let resumed = Trainer::resume(&robot, back, None).unwrap();
+    assert_eq!(resumed.export().unwrap().estimator.unwrap(), est_bytes);
 }
