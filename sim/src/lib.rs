@@ -226,6 +226,7 @@ pub struct Sim {
     tau: Vec<f64>,
     pushes: Vec<Push>,
     payload_kg: f64,
+    trunk_mass_offset_kg: f64,
     time_s: f64,
     /// Colliders of the URDF that are meshes and therefore not simulated.
     pub ignored_meshes: Vec<String>,
@@ -423,6 +424,7 @@ impl Sim {
             tau: vec![0.0; robot.model.joints().len()],
             pushes: Vec::new(),
             payload_kg: 0.0,
+            trunk_mass_offset_kg: 0.0,
             time_s: 0.0,
             ignored_meshes,
         };
@@ -607,6 +609,26 @@ impl Sim {
         Ok(())
     }
 
+    /// Adds `delta_kg` (negative: removes) to the trunk's mass at its centre of mass, its
+    /// rotational inertia unchanged (legged_gym's added base mass, for domain randomisation). The
+    /// trunk must keep at least a tenth of its model mass.
+    pub fn set_trunk_mass_offset(&mut self, delta_kg: f64) -> Result<(), SimError> {
+        let base = self.model.bodies()[0].inertia;
+        if !(delta_kg.is_finite() && base.mass + delta_kg >= 0.1 * base.mass) {
+            return Err(SimError::Settings(format!(
+                "trunk mass offset {delta_kg} kg must be finite and leave at least {:.3} kg of the trunk's {:.3} kg",
+                0.1 * base.mass,
+                base.mass
+            )));
+        }
+        let mprops = MassProperties::with_inertia_matrix(vec3(&(base.lever - self.base_com)), base.mass + delta_kg, convert::mat3(&base.inertia_com));
+        if let Some(rb) = self.world.bodies.get_mut(self.bodies[0]) {
+            rb.set_additional_mass_properties(mprops, true);
+        }
+        self.trunk_mass_offset_kg = delta_kg;
+        Ok(())
+    }
+
     /// The payload attached at the EE, kg.
     pub fn payload_kg(&self) -> f64 {
         self.payload_kg
@@ -785,7 +807,7 @@ impl Sim {
 
     /// Total mass simulated (model plus payload), kg.
     pub fn total_mass(&self) -> f64 {
-        self.model.total_mass() + self.payload_kg
+        self.model.total_mass() + self.payload_kg + self.trunk_mass_offset_kg
     }
 }
 

@@ -83,6 +83,23 @@ fn a_payload_at_the_ee_adds_its_weight_to_the_wheel_loads() {
 }
 
 #[test]
+fn a_trunk_mass_offset_adds_its_weight_to_the_wheel_loads() {
+    let robot = Robot::wqm().unwrap();
+    for delta in [3.0, -2.0] {
+        let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+        sim.set_trunk_mass_offset(delta).unwrap();
+        hold(&mut sim, &robot, 1.5);
+        let fz: f64 = sim.readout().wheel_normal_force_n.iter().map(|f| f.z).sum();
+        let weight = sim.total_mass() * 9.81;
+        assert!((sim.total_mass() - robot.model.total_mass() - delta).abs() < 1e-12);
+        assert!((fz - weight).abs() < 0.02 * weight, "{delta} kg: {fz} vs {weight}");
+    }
+    let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
+    assert!(sim.set_trunk_mass_offset(-1e3).is_err());
+    assert!(sim.set_trunk_mass_offset(f64::NAN).is_err());
+}
+
+#[test]
 fn bad_torques_are_refused_without_stepping() {
     let robot = Robot::wqm().unwrap();
     let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();

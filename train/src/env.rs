@@ -82,6 +82,8 @@ pub struct EnvSettings {
     pub friction: Range,
     /// Payload at the EE, kg (default 0 to 1).
     pub payload_kg: Range,
+    /// Mass added to the trunk at its centre of mass, kg (default -1 to 2).
+    pub trunk_mass_kg: Range,
     /// Factor on every PD gain (default 0.9 to 1.1).
     pub gain_factor: Range,
     /// Factor on every motor's torque (default 0.9 to 1.1).
@@ -109,6 +111,7 @@ impl Default for EnvSettings {
             eps_speed: [0.5, 1.5],
             friction: [0.6, 1.2],
             payload_kg: [0.0, 1.0],
+            trunk_mass_kg: [-1.0, 2.0],
             gain_factor: [0.9, 1.1],
             motor_strength: [0.9, 1.1],
             latency_steps: [0, 2],
@@ -127,6 +130,7 @@ impl EnvSettings {
             task,
             friction: [1.0, 1.0],
             payload_kg: [0.0, 0.0],
+            trunk_mass_kg: [0.0, 0.0],
             gain_factor: [1.0, 1.0],
             motor_strength: [1.0, 1.0],
             latency_steps: [0, 0],
@@ -144,6 +148,7 @@ impl EnvSettings {
             ("eps_speed", self.eps_speed),
             ("friction", self.friction),
             ("payload_kg", self.payload_kg),
+            ("trunk_mass_kg", self.trunk_mass_kg),
             ("gain_factor", self.gain_factor),
             ("motor_strength", self.motor_strength),
         ];
@@ -173,8 +178,9 @@ impl EnvSettings {
 
 /// Dimension of the privileged state the critic (and the teacher's encoder) sees on top of the
 /// observation: `e_cb / 20`, ground friction factor, payload (kg), the four wheels' normal
-/// contact forces (/ 100 N), the EE twist in the base frame (6), curriculum level fraction.
-pub const PRIVILEGED_DIM: usize = 14;
+/// contact forces (/ 100 N), the EE twist in the base frame (6), curriculum level fraction,
+/// added trunk mass (kg).
+pub const PRIVILEGED_DIM: usize = 15;
 
 /// How an episode ended, with its totals.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -238,6 +244,7 @@ pub struct StepOutcome {
 struct Episode {
     friction: f64,
     payload_kg: f64,
+    trunk_mass_kg: f64,
     gains: Vec<f64>,
     strength: f64,
     latency: usize,
@@ -335,7 +342,7 @@ impl Env {
             arm_static,
             nominal_xy,
             tau_limit: robot.model.joints().iter().map(|j| j.limits.effort).collect(),
-            episode: Episode { friction: 1.0, payload_kg: 0.0, gains: vec![1.0; n], strength: 1.0, latency: 0 },
+            episode: Episode { friction: 1.0, payload_kg: 0.0, trunk_mass_kg: 0.0, gains: vec![1.0; n], strength: 1.0, latency: 0 },
             steps: 0,
             info: EpisodeInfo::default(),
             q: stand.clone(),
@@ -407,12 +414,14 @@ impl Env {
         self.episode = Episode {
             friction: draw(rng, s.friction),
             payload_kg: draw(rng, s.payload_kg),
+            trunk_mass_kg: draw(rng, s.trunk_mass_kg),
             gains: (0..n).map(|_| draw(rng, s.gain_factor)).collect(),
             strength: draw(rng, s.motor_strength),
             latency: rng.random_range(s.latency_steps[0]..=s.latency_steps[1]).min(self.decimation - 1),
         };
         self.sim.set_ground_friction(self.episode.friction).map_err(|e| e.to_string())?;
         self.sim.set_payload(self.episode.payload_kg).map_err(|e| e.to_string())?;
+        self.sim.set_trunk_mass_offset(self.episode.trunk_mass_kg).map_err(|e| e.to_string())?;
         let mut wheel_xy = Vec::new();
         let ee = kinematics(&self.robot, &mut self.data, &stand, &mut wheel_xy);
         self.target = match s.task {
@@ -466,6 +475,7 @@ impl Env {
         }
         let levels = self.settings.curriculum.levels;
         p[13] = if levels > 1 { self.level as f32 / (levels - 1) as f32 } else { 0.0 };
+        p[14] = self.episode.trunk_mass_kg as f32;
     }
 
     /// One policy step with the raw action `action` (policy joint order). A non-finite action
