@@ -11,7 +11,8 @@ fn wqm_train_writes_a_run_that_resumes_and_whose_actor_wqm_compare_runs() {
     let out_s = out.to_str().unwrap();
     let (ok, _, err) = wqm(&["train", "--task", "reach", "--iterations", "2", "--envs", "4", "--seed", "3", "--out", out_s, "--no-timing", "--quiet"]);
     assert!(ok, "{err}");
-    for f in ["settings.toml", "train_log.csv", "curves.svg", "checkpoint.json", "checkpoints/iter_00002.json", "actor.onnx", "deploy.toml"] {
+    // The default is the seed's teacher-student scheme: the export is the student, two files.
+    for f in ["settings.toml", "train_log.csv", "curves.svg", "checkpoint.json", "checkpoints/iter_00002.json", "actor.onnx", "estimator.onnx", "deploy.toml"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let log = std::fs::read_to_string(out.join("train_log.csv")).unwrap();
@@ -29,7 +30,7 @@ fn wqm_train_writes_a_run_that_resumes_and_whose_actor_wqm_compare_runs() {
     assert!(log3.starts_with(&log), "resuming rewrote the earlier rows");
 
     // The exported actor is a controller of the comparison.
-    let spec = format!("policy:{}@{}", out.join("actor.onnx").display(), out.join("deploy.toml").display());
+    let spec = format!("policy:{}+{}@{}", out.join("actor.onnx").display(), out.join("estimator.onnx").display(), out.join("deploy.toml").display());
     let cmp = dir.join("cmp");
     let (ok, stdout, err) = wqm(&["compare", "--controllers", &format!("wqp,{spec}"), "--trials", "1", "--out", cmp.to_str().unwrap(), "--no-timing"]);
     assert!(ok, "{err}");

@@ -27,7 +27,7 @@ fn benches(c: &mut Criterion) {
 
     let dims = Dims { obs: 93, critic: 93 + PRIVILEGED_DIM, act: 22, privileged: PRIVILEGED_DIM, history: 0, latent: 0 };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let model = ActorCritic::new(&NetworkSettings::default(), dims, &mut rng, &Default::default());
+    let model = ActorCritic::new(&NetworkSettings { latent_dim: 0, ..NetworkSettings::default() }, dims, &mut rng, &Default::default());
     let ppo = PpoSettings { epochs: 1, minibatches: 4, ..PpoSettings::default() };
     let mut learner = Learner::new(model, ppo, dims);
     let n = 64;

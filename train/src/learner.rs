@@ -123,8 +123,8 @@ pub struct NetworkSettings {
     pub critic_hidden: Vec<usize>,
     /// Initial action standard deviation (default 1.0, rsl_rl's `init_noise_std`).
     pub init_std: f64,
-    /// Dimension of the latent z (default 0: a plain actor on the observation; the seed uses
-    /// 32 with its teacher-student scheme).
+    /// Dimension of the latent z (default 32: the seed's teacher-student scheme; 0 trains a
+    /// plain actor on the observation alone, deployed as one file without history).
     pub latent_dim: usize,
     /// Hidden layers of the privilege encoder (default 64).
     pub encoder_hidden: Vec<usize>,
@@ -138,7 +138,7 @@ impl Default for NetworkSettings {
             actor_hidden: vec![256, 128, 64],
             critic_hidden: vec![256, 128, 64],
             init_std: 1.0,
-            latent_dim: 0,
+            latent_dim: 32,
             encoder_hidden: vec![64],
             estimator_hidden: vec![128, 64],
         }

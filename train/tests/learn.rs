@@ -17,7 +17,7 @@ fn small(task: Task, seed: u64) -> TrainSettings {
         steps_per_env: 16,
         iterations: 2,
         env,
-        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![64, 32], init_std: 1.0, ..NetworkSettings::default() },
+        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![64, 32], init_std: 1.0, latent_dim: 0, ..NetworkSettings::default() },
         ..TrainSettings::default()
     }
 }
@@ -60,8 +60,9 @@ fn the_arm_pose_task_pays_its_maximum_to_the_exact_constant_action() {
 
 /// The stated budget: 30 iterations of 32 environments x 24 policy steps (23 040 environment
 /// steps, 2 s episodes, minibatches of 384, KL target 0.02), seed 0. The deterministic policy's
-/// return (out of at most 100; the exact constant action gets 90) went from 27.1 to 62.0 here
-/// (seed 1: 17.8 to 72.7); the test asks for more than 50 and a gain of 25.
+/// return (out of at most 100; the exact constant action gets 90) went from 27.1 to 73.8 here
+/// (62.0 and, seed 1, 72.7 with other critic inputs); the test asks for more than 50 and a gain
+/// of 25.
 #[test]
 fn ppo_learns_to_hold_the_arm_at_a_joint_pose_within_a_test_budget() {
     let robot = Robot::wqm().unwrap();

@@ -344,15 +344,13 @@ fn run(cli: Cli) -> Result<()> {
             };
             let args = wqm_train::cmd::TrainArgs { config, resume, out: out.clone(), iterations, envs, seed, task, no_timing, verbose: !quiet };
             let r = wqm_train::cmd::train(&robot, &args)?;
-            eprintln!(
-                "{} iterations, {} environment steps, {:.1} s wall; files in {} (compare it with --controllers policy:{}/actor.onnx@{}/deploy.toml)",
-                r.iterations,
-                r.env_steps,
-                r.wall_s,
-                out.display(),
-                out.display(),
-                out.display()
-            );
+            let o = out.display();
+            let spec = if out.join("estimator.onnx").is_file() {
+                format!("policy:{o}/actor.onnx+{o}/estimator.onnx@{o}/deploy.toml")
+            } else {
+                format!("policy:{o}/actor.onnx@{o}/deploy.toml")
+            };
+            eprintln!("{} iterations, {} environment steps, {:.1} s wall; files in {o} (compare it with --controllers {spec})", r.iterations, r.env_steps, r.wall_s);
         }
         Command::Merge { dirs, out } => {
             let md = wqm_compare::compare_cmd::merge(&dirs, &out)?;
