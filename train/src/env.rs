@@ -163,6 +163,9 @@ impl EnvSettings {
         if self.latency_steps[0] > self.latency_steps[1] {
             return Err(format!("latency_steps = {:?}: expected [min, max]", self.latency_steps));
         }
+        if !(self.target_rotation_rad >= 0.0 && self.target_rotation_rad.is_finite()) {
+            return Err(format!("target_rotation_rad = {}: expected a finite angle >= 0", self.target_rotation_rad));
+        }
         if !(self.episode_s > 0.0 && self.episode_s.is_finite()) {
             return Err(format!("episode_s = {}: expected a positive duration", self.episode_s));
         }
