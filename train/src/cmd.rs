@@ -99,7 +99,7 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
     let save = |t: &Trainer| -> Result<()> {
         let json = serde_json::to_string(&t.checkpoint()).context("checkpoint JSON")?;
         write(&args.out.join("checkpoint.json"), &json)?;
-        if t.iteration % every == 0 || t.iteration >= total {
+        if t.iteration.is_multiple_of(every) || t.iteration >= total {
             write(&args.out.join("checkpoints").join(format!("iter_{:05}.json", t.iteration)), &json)?;
         }
         write(&args.out.join("train_log.csv"), t.log_csv(!args.no_timing))?;
@@ -119,11 +119,11 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
                 r.iteration, r.env_steps, r.mean_reward, r.episode_return, r.success_rate, r.failure_rate, r.kl, r.learning_rate, r.action_std, r.env_steps_per_s
             );
         }
-        if trainer.iteration % every == 0 || trainer.iteration >= total {
+        if trainer.iteration.is_multiple_of(every) || trainer.iteration >= total {
             save(&trainer)?;
         }
     }
-    if trainer.log.is_empty() || trainer.iteration % every != 0 {
+    if trainer.log.is_empty() || !trainer.iteration.is_multiple_of(every) {
         save(&trainer)?;
     }
     Ok(TrainReport { last: trainer.log.last().cloned(), iterations: trainer.iteration, env_steps: trainer.env_steps, wall_s: t0.elapsed().as_secs_f64() })

@@ -169,7 +169,7 @@ impl EnvSettings {
         if !(self.episode_s > 0.0 && self.episode_s.is_finite()) {
             return Err(format!("episode_s = {}: expected a positive duration", self.episode_s));
         }
-        if self.curriculum.levels == 0 || !(self.curriculum.max_amplitude_m >= 0.0) {
+        if self.curriculum.levels == 0 || !(self.curriculum.max_amplitude_m.is_finite() && self.curriculum.max_amplitude_m >= 0.0) {
             return Err("curriculum: levels must be at least 1 and max_amplitude_m not negative".into());
         }
         if self.arm_pose_offset_rad.len() != robot.ids.arm.len() {
