@@ -96,6 +96,10 @@ pub struct EnvSettings {
     pub arm_pose_offset_rad: Vec<f64>,
     /// RFM settings of the `reach` reward.
     pub rfm: RfmSettings,
+    /// Factor on every step's reward (default 1: the seed's terms as written; legged_gym
+    /// multiplies every term by the policy period, 0.02 s, which keeps returns and value losses
+    /// small at the same relative weights).
+    pub reward_scale: f64,
 }
 
 impl Default for EnvSettings {
@@ -118,6 +122,7 @@ impl Default for EnvSettings {
             curriculum: Curriculum::default(),
             arm_pose_offset_rad: vec![0.4, -0.3, 0.3, 0.3, -0.3, 0.4],
             rfm: RfmSettings::default(),
+            reward_scale: 1.0,
         }
     }
 }
@@ -163,6 +168,9 @@ impl EnvSettings {
         if self.latency_steps[0] > self.latency_steps[1] {
             return Err(format!("latency_steps = {:?}: expected [min, max]", self.latency_steps));
         }
+        if !(self.reward_scale > 0.0 && self.reward_scale.is_finite()) {
+            return Err(format!("reward_scale = {}: expected a positive factor", self.reward_scale));
+        }
         if !(self.target_rotation_rad >= 0.0 && self.target_rotation_rad.is_finite()) {
             return Err(format!("target_rotation_rad = {}: expected a finite angle >= 0", self.target_rotation_rad));
         }
@@ -201,7 +209,7 @@ pub struct EpisodeInfo {
     pub terms: TermSums,
 }
 
-/// Per-episode sums of the reward's parts.
+/// Per-episode sums of the reward's parts, before `reward_scale`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TermSums {
     /// `(1 - D) r_mani`.
@@ -547,6 +555,7 @@ impl Env {
                 (-e2 / 0.5).exp()
             }
         };
+        let reward = reward * self.settings.reward_scale;
         self.info.ret += reward;
         self.info.length = self.steps;
         let terminal = failure.is_some() || !reward.is_finite();

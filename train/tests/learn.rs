@@ -201,3 +201,28 @@ fn a_teacher_student_run_exports_a_two_file_student_that_the_runner_loads() {
     let resumed = Trainer::resume(&robot, back, None).unwrap();
     assert_eq!(resumed.export().unwrap().estimator.unwrap(), est_bytes);
 }
+
+#[test]
+fn reward_scale_scales_every_reward_and_bad_settings_are_named() {
+    let robot = Robot::wqm().unwrap();
+    let contract = || wqm_train::actor_contract(&robot).unwrap();
+    let run = |scale: f64| {
+        let settings = EnvSettings { episode_s: 0.2, reward_scale: scale, ..EnvSettings::default() };
+        let mut env = Env::new(&robot, contract(), settings, 9).unwrap();
+        let a: Vec<f32> = (0..22).map(|k| 0.1 * (k as f32).sin()).collect();
+        (0..10).map(|_| env.step(&a).unwrap().reward).collect::<Vec<f64>>()
+    };
+    let (one, small) = (run(1.0), run(0.02));
+    for (a, b) in one.iter().zip(&small) {
+        assert!((a * 0.02 - b).abs() <= 1e-12 * a.abs().max(1.0), "{a} {b}");
+    }
+    for (settings, needle) in [
+        (EnvSettings { reward_scale: 0.0, ..EnvSettings::default() }, "reward_scale = 0"),
+        (EnvSettings { friction: [1.0, 0.5], ..EnvSettings::default() }, "friction = [1, 0.5]"),
+        (EnvSettings { target_rotation_rad: f64::NAN, ..EnvSettings::default() }, "target_rotation_rad"),
+        (EnvSettings { arm_pose_offset_rad: vec![0.1], ..EnvSettings::default() }, "arm_pose_offset_rad has 1 entries, expected 6"),
+    ] {
+        let e = Env::new(&robot, contract(), settings, 1).unwrap_err();
+        assert!(e.contains(needle), "{e}");
+    }
+}
