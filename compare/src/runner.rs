@@ -366,16 +366,7 @@ struct Kin {
 
 impl Kin {
     fn wheel_xy(&mut self, robot: &Robot, q: &DVector<f64>, out: &mut Vec<Vector2<f64>>) {
-        out.clear();
-        if wqm_models::forward_kinematics(&robot.model, &mut self.data, q).is_err() {
-            return;
-        }
-        wqm_models::update_frame_placements(&robot.model, &mut self.data);
-        let base_inv = self.data.o_m_f[robot.ids.base_frame].inverse();
-        for &f in &robot.ids.wheel_centers {
-            let p = base_inv.act_point(&self.data.o_m_f[f].translation);
-            out.push(Vector2::new(p.x, p.y));
-        }
+        robot.wheel_xy_in_base(&mut self.data, q, out);
     }
 }
 

@@ -209,6 +209,23 @@ impl Robot {
             .fold(f64::INFINITY, f64::min);
         -lowest
     }
+
+    /// Forward kinematics and frame placements at `q` into `data`, then the wheel centres' xy in
+    /// the base frame (wheel order) into `out`: what the seed's nominal-deviation metric compares
+    /// with the stand pose's. `false` (and `out` empty) when `q` is not a valid configuration.
+    pub fn wheel_xy_in_base(&self, data: &mut Data, q: &DVector<f64>, out: &mut Vec<nalgebra::Vector2<f64>>) -> bool {
+        out.clear();
+        if forward_kinematics(&self.model, data, q).is_err() {
+            return false;
+        }
+        update_frame_placements(&self.model, data);
+        let base_inv = data.o_m_f[self.ids.base_frame].inverse();
+        for &f in &self.ids.wheel_centers {
+            let p = base_inv.act_point(&data.o_m_f[f].translation);
+            out.push(nalgebra::Vector2::new(p.x, p.y));
+        }
+        true
+    }
 }
 
 fn resolve(model: &Model, spec: &RobotSpec, file: &str) -> Result<RobotIndices> {

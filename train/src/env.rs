@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use wqm_models::spatial::log3;
-use wqm_models::{forward_kinematics, update_frame_placements, Data, EeCommand, EpsRefSchedule, Measurement, Robot, SE3};
+use wqm_models::{update_frame_placements, Data, EeCommand, EpsRefSchedule, Measurement, Robot, SE3};
 use wqm_policy::rfm::{Rfm, RfmInput, RfmSettings, RfmTerms};
 use wqm_policy::{Contract, PolicyIo};
 use wqm_sim::{Sim, SimSettings, Terrain};
@@ -296,19 +296,13 @@ impl std::fmt::Debug for Env {
     }
 }
 
-/// Placements at `q`: world_from_ee and the wheel centres' xy in the base frame.
+/// Placements at `q`: world_from_ee, and the wheel centres' xy in the base frame into `wheel_xy`.
 fn kinematics(robot: &Robot, data: &mut Data, q: &DVector<f64>, wheel_xy: &mut Vec<Vector2<f64>>) -> SE3 {
-    wheel_xy.clear();
-    if forward_kinematics(&robot.model, data, q).is_err() {
-        return SE3::identity();
+    if robot.wheel_xy_in_base(data, q, wheel_xy) {
+        data.o_m_f[robot.ids.ee_frame]
+    } else {
+        SE3::identity()
     }
-    update_frame_placements(&robot.model, data);
-    let base_inv = data.o_m_f[robot.ids.base_frame].inverse();
-    for &f in &robot.ids.wheel_centers {
-        let p = base_inv.act_point(&data.o_m_f[f].translation);
-        wheel_xy.push(Vector2::new(p.x, p.y));
-    }
-    data.o_m_f[robot.ids.ee_frame]
 }
 
 fn draw(rng: &mut ChaCha8Rng, [lo, hi]: Range) -> f64 {
