@@ -92,6 +92,11 @@ pub struct EnvSettings {
     pub latency_steps: [usize; 2],
     /// Terrain curriculum (reach only).
     pub curriculum: Curriculum,
+    /// An episode of `reach` succeeds (and promotes its curriculum level) when it ends within
+    /// this position error, m (default 0.05, the seed's threshold) ...
+    pub success_position_m: f64,
+    /// ... and this orientation error, rad (default 0.1).
+    pub success_angle_rad: f64,
     /// Arm joint offsets from the stand pose of the `arm_pose` task, rad (arm group order).
     pub arm_pose_offset_rad: Vec<f64>,
     /// RFM settings of the `reach` reward.
@@ -120,6 +125,8 @@ impl Default for EnvSettings {
             motor_strength: [0.9, 1.1],
             latency_steps: [0, 2],
             curriculum: Curriculum::default(),
+            success_position_m: 0.05,
+            success_angle_rad: 0.1,
             arm_pose_offset_rad: vec![0.4, -0.3, 0.3, 0.3, -0.3, 0.4],
             rfm: RfmSettings::default(),
             reward_scale: 1.0,
@@ -202,8 +209,8 @@ pub struct EpisodeInfo {
     pub length: usize,
     /// Ended by a failure condition (not the time limit).
     pub failed: bool,
-    /// Within 5 cm and 0.1 rad of the target at the end (reach), or within 0.05 rad per arm
-    /// joint (arm pose).
+    /// Within `success_position_m` and `success_angle_rad` of the target at the end (reach;
+    /// the seed's 5 cm and 0.1 rad by default), or within 0.05 rad per arm joint (arm pose).
     pub success: bool,
     /// Sums over the episode of the RFM's terms (reach).
     pub terms: TermSums,
@@ -383,6 +390,11 @@ impl Env {
         self.level
     }
 
+    /// The ground of the current episode.
+    pub fn terrain(&self) -> &Terrain {
+        self.sim.terrain()
+    }
+
     /// The current target in the world.
     pub fn target(&self) -> SE3 {
         self.target
@@ -560,7 +572,7 @@ impl Env {
             info.failed = terminal;
             info.success = !terminal
                 && match self.settings.task {
-                    Task::Reach => d_p < 0.05 && d_theta < 0.1,
+                    Task::Reach => d_p < self.settings.success_position_m && d_theta < self.settings.success_angle_rad,
                     Task::ArmPose => self.arm_q.iter().zip(&self.arm_target).all(|(q, t)| (q - t).abs() < 0.05),
                 };
             // Curriculum: up after a success, down after a failure.

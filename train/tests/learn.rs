@@ -226,3 +226,65 @@ fn reward_scale_scales_every_reward_and_bad_settings_are_named() {
         assert!(e.contains(needle), "{e}");
     }
 }
+
+/// The terrain curriculum: an episode that ends at the target promotes the environment to the
+/// next level (a rough height field), and the level is capped at the top.
+#[test]
+fn a_successful_episode_promotes_the_terrain_level() {
+    let robot = Robot::wqm().unwrap();
+    // A target at the EE of the stand pose, straight ahead: holding still gets within 4 cm and
+    // 0.15 rad (the arm sags under its PD), so success is counted within 0.1 m and 0.3 rad here.
+    let q = robot.pose_q("stand").unwrap();
+    let mut data = wqm_models::Data::new(&robot.model);
+    wqm_models::forward_kinematics(&robot.model, &mut data, &q).unwrap();
+    wqm_models::update_frame_placements(&robot.model, &mut data);
+    let (base, ee) = (data.o_m_f[robot.ids.base_frame], data.o_m_f[robot.ids.ee_frame]);
+    let d = ee.translation - base.translation;
+    let (dist, bearing) = ((d.x * d.x + d.y * d.y).sqrt(), d.y.atan2(d.x));
+    assert!(bearing.abs() < 1e-6, "the stand EE is straight ahead");
+    let mut settings = EnvSettings::nominal(Task::Reach);
+    settings.episode_s = 0.4;
+    settings.target_distance_m = [dist, dist];
+    settings.target_bearing_rad = [0.0, 0.0];
+    settings.target_height_m = [ee.translation.z, ee.translation.z];
+    settings.target_rotation_rad = 0.0;
+    settings.curriculum = wqm_train::env::Curriculum { levels: 3, max_amplitude_m: 0.02 };
+    settings.success_position_m = 0.1;
+    settings.success_angle_rad = 0.3;
+    let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 4).unwrap();
+    assert_eq!(env.level(), 0);
+    assert_eq!(env.terrain(), &wqm_sim::Terrain::Flat);
+    let zero = vec![0.0f32; 22];
+    let mut levels = Vec::new();
+    let mut amplitudes = Vec::new();
+    for _ in 0..3 {
+        let e = loop {
+            if let Some(e) = env.step(&zero).unwrap().episode {
+                break e;
+            }
+        };
+        assert!(e.success && !e.failed, "{e:?}");
+        levels.push(env.level());
+        amplitudes.push(match env.terrain() {
+            wqm_sim::Terrain::Rough { amplitude_m, .. } => *amplitude_m,
+            other => panic!("level {} on {other:?}", env.level()),
+        });
+    }
+    assert_eq!(levels, vec![1, 2, 2]);
+    assert_eq!(amplitudes, vec![0.01, 0.02, 0.02]);
+    // At the seed's thresholds the same episodes are not successes: no promotion.
+    let mut strict = EnvSettings::nominal(Task::Reach);
+    strict.episode_s = 0.4;
+    strict.target_distance_m = [dist, dist];
+    strict.target_bearing_rad = [0.0, 0.0];
+    strict.target_height_m = [ee.translation.z, ee.translation.z];
+    strict.target_rotation_rad = 0.0;
+    strict.curriculum = wqm_train::env::Curriculum { levels: 3, max_amplitude_m: 0.02 };
+    let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), strict, 4).unwrap();
+    let e = loop {
+        if let Some(e) = env.step(&zero).unwrap().episode {
+            break e;
+        }
+    };
+    assert!(!e.success && !e.failed && env.level() == 0, "{e:?}");
+}
