@@ -8,6 +8,15 @@ use wqm_train::env::{EnvSettings, Task};
 use wqm_train::learner::NetworkSettings;
 use wqm_train::{Env, TrainSettings, Trainer};
 
+/// Steps `env` with `action` until its episode ends; the finished episode.
+fn run_episode(env: &mut Env, action: &[f32]) -> wqm_train::env::EpisodeInfo {
+    loop {
+        if let Some(e) = env.step(action).unwrap().episode {
+            return e;
+        }
+    }
+}
+
 fn small(task: Task, seed: u64) -> TrainSettings {
     let mut env = EnvSettings::nominal(task);
     env.episode_s = 1.0;
@@ -50,11 +59,7 @@ fn the_arm_pose_task_pays_its_maximum_to_the_exact_constant_action() {
     // The zero action (arm held at the stand pose) pays far less.
     let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 3).unwrap();
     let zero = vec![0.0f32; joint_map.len()];
-    let e0 = loop {
-        if let Some(e) = env.step(&zero).unwrap().episode {
-            break e;
-        }
-    };
+    let e0 = run_episode(&mut env, &zero);
     assert!(e0.ret < 40.0 && !e0.success, "{e0:?}");
 }
 
@@ -251,18 +256,14 @@ fn a_successful_episode_promotes_the_terrain_level() {
     settings.curriculum = wqm_train::env::Curriculum { levels: 3, max_amplitude_m: 0.02 };
     settings.success_position_m = 0.1;
     settings.success_angle_rad = 0.3;
-    let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 4).unwrap();
+    let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings.clone(), 4).unwrap();
     assert_eq!(env.level(), 0);
     assert_eq!(env.terrain(), &wqm_sim::Terrain::Flat);
     let zero = vec![0.0f32; 22];
     let mut levels = Vec::new();
     let mut amplitudes = Vec::new();
     for _ in 0..3 {
-        let e = loop {
-            if let Some(e) = env.step(&zero).unwrap().episode {
-                break e;
-            }
-        };
+        let e = run_episode(&mut env, &zero);
         assert!(e.success && !e.failed, "{e:?}");
         levels.push(env.level());
         amplitudes.push(match env.terrain() {
@@ -273,18 +274,9 @@ fn a_successful_episode_promotes_the_terrain_level() {
     assert_eq!(levels, vec![1, 2, 2]);
     assert_eq!(amplitudes, vec![0.01, 0.02, 0.02]);
     // At the seed's thresholds the same episodes are not successes: no promotion.
-    let mut strict = EnvSettings::nominal(Task::Reach);
-    strict.episode_s = 0.4;
-    strict.target_distance_m = [dist, dist];
-    strict.target_bearing_rad = [0.0, 0.0];
-    strict.target_height_m = [ee.translation.z, ee.translation.z];
-    strict.target_rotation_rad = 0.0;
-    strict.curriculum = wqm_train::env::Curriculum { levels: 3, max_amplitude_m: 0.02 };
+    let defaults = EnvSettings::default();
+    let strict = EnvSettings { success_position_m: defaults.success_position_m, success_angle_rad: defaults.success_angle_rad, ..settings };
     let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), strict, 4).unwrap();
-    let e = loop {
-        if let Some(e) = env.step(&zero).unwrap().episode {
-            break e;
-        }
-    };
+    let e = run_episode(&mut env, &zero);
     assert!(!e.success && !e.failed && env.level() == 0, "{e:?}");
 }
