@@ -32,7 +32,7 @@ use crate::output::TrialRow;
 use crate::scenario::{Scenario, Trial};
 
 /// The controllers `wqm compare` knows, as written on the command line.
-pub const CONTROLLER_CHOICES: &str = "hqp, wqp, policy:FILE.onnx[+ENCODER.onnx][@DEPLOY.toml]";
+pub const CONTROLLER_CHOICES: &str = "hqp, wqp, rfm (the bundled policy), policy:FILE.onnx[+ENCODER.onnx][@DEPLOY.toml]";
 
 /// A controller to put through the scenarios.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,6 +43,8 @@ pub enum ControllerSpec {
     Wqp,
     /// An ONNX policy.
     Policy(PolicySpec),
+    /// A policy bundled with the binary (`models/policies/`): `rfm`.
+    Bundled(&'static wqm_models::policies::BundledPolicy),
 }
 
 /// An ONNX policy: the actor, an optional history encoder and the deploy contract.
@@ -88,6 +90,9 @@ impl ControllerSpec {
             "wqp" => return Ok(Self::Wqp),
             _ => {}
         }
+        if let Some(p) = wqm_models::policies::bundled(s) {
+            return Ok(Self::Bundled(p));
+        }
         let Some(rest) = s.strip_prefix("policy:") else {
             bail!("unknown controller '{s}'; valid: {CONTROLLER_CHOICES}");
         };
@@ -120,13 +125,14 @@ impl ControllerSpec {
             Self::Hqp => "hqp",
             Self::Wqp => "wqp",
             Self::Policy(p) => &p.name,
+            Self::Bundled(p) => p.name,
         }
     }
 
     /// As written on the command line.
     pub fn spec_string(&self) -> String {
         match self {
-            Self::Hqp | Self::Wqp => self.name().to_string(),
+            Self::Hqp | Self::Wqp | Self::Bundled(_) => self.name().to_string(),
             Self::Policy(p) => {
                 let mut s = format!("policy:{}", p.actor.display());
                 if let Some(e) = &p.encoder {
@@ -153,6 +159,13 @@ impl ControllerSpec {
                 Mode::Weighted,
                 wbc.clone(),
             )?)),
+            Self::Bundled(p) => {
+                let origin = format!("bundled policy {} ({})", p.name, p.path);
+                let actor = Network::from_bytes(p.actor).with_context(|| origin.clone())?;
+                let encoder = p.encoder.map(Network::from_bytes).transpose().with_context(|| format!("{origin}: encoder"))?;
+                let contract = Contract::from_toml(p.deploy, &format!("{}/deploy.toml", p.path), robot)?;
+                Ctrl::Policy(Box::new(PolicyController::new(p.name, robot, contract, actor, encoder)?))
+            }
             Self::Policy(p) => {
                 let actor = Network::load(&p.actor)
                     .with_context(|| format!("policy {}", p.actor.display()))?;

@@ -38,6 +38,7 @@ mod data;
 mod error;
 mod ik;
 mod model;
+pub mod policies;
 mod robot;
 pub mod spatial;
 

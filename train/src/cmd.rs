@@ -17,6 +17,7 @@ use anyhow::{Context, Result};
 use plotters::prelude::*;
 use wqm_models::Robot;
 
+use crate::imitate::{imitation_csv, Imitation, ImitationRow};
 use crate::trainer::{read_checkpoint, LogRow, TrainSettings, Trainer};
 
 /// What `wqm train` was asked.
@@ -34,6 +35,8 @@ pub struct TrainArgs {
     pub envs: Option<usize>,
     /// Seed.
     pub seed: Option<u64>,
+    /// DAgger rounds of the imitation warm start (`imitation.rounds`).
+    pub imitation_rounds: Option<usize>,
     /// Task (`reach` or `arm_pose`).
     pub task: Option<crate::env::Task>,
     /// Write wall times as 0 (for byte comparisons of runs).
@@ -82,8 +85,12 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         if let Some(t) = args.task {
             s.env.task = t;
         }
+        if let Some(r) = args.imitation_rounds {
+            s.imitation.rounds = r;
+        }
         s
     };
+    let resumed = args.resume.is_some();
     let mut trainer = match &args.resume {
         Some(path) => {
             let mut ck = read_checkpoint(path)?;
@@ -111,6 +118,32 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         write(&args.out.join("deploy.toml"), e.deploy)?;
         curves_svg(&args.out.join("curves.svg"), &t.log)
     };
+    // The imitation warm start (fresh runs only: a resumed run continues PPO).
+    if !resumed && trainer.settings.imitation.rounds > 0 {
+        let settings = trainer.settings.imitation.clone();
+        let mut im = Imitation::new(robot, &mut trainer, settings)?;
+        let rounds = im.settings.rounds;
+        while im.round < rounds {
+            let r = im.round(&mut trainer)?;
+            if args.verbose {
+                eprintln!(
+                    "imitation {:>4}/{rounds}  steps {:>9}  beta {:.2}  samples {:>7}  fresh {:.4}  loss {:.4}  policy success {:.2} fail {:.2} ({} eps)  expert success {:.2} fail {:.2} ({} eps)  {:.1}+{:.1} s",
+                    r.round, r.env_steps, r.beta, r.samples, r.fresh_loss, r.train_loss, r.policy_success, r.policy_failure, r.policy_episodes,
+                    r.expert_success, r.expert_failure, r.expert_episodes, r.rollout_s, r.update_s
+                );
+            }
+            write(&args.out.join("imitation_log.csv"), imitation_csv(&im.log, !args.no_timing))?;
+            if im.round.is_multiple_of(every) || im.round >= rounds {
+                let e = trainer.export()?;
+                write(&args.out.join("actor.onnx"), e.actor)?;
+                write(&args.out.join("deploy.toml"), e.deploy)?;
+                write(&args.out.join("checkpoint.json"), serde_json::to_string(&trainer.checkpoint()).context("checkpoint JSON")?)?;
+            }
+        }
+        im.finish(&mut trainer)?;
+        imitation_svg(&args.out.join("imitation.svg"), &im.log)?;
+        save(&trainer)?;
+    }
     while trainer.iteration < total {
         let r = trainer.iterate()?;
         if args.verbose {
@@ -127,6 +160,52 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         save(&trainer)?;
     }
     Ok(TrainReport { last: trainer.log.last().cloned(), iterations: trainer.iteration, env_steps: trainer.env_steps, wall_s: t0.elapsed().as_secs_f64() })
+}
+
+/// Imitation curves: the policy's and the expert's success and failure rates, and the policy's
+/// error on fresh states, per round.
+pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((2, 1));
+    let x_max = log.last().map_or(1, |r| r.round).max(1) as f64;
+    type Pick = fn(&ImitationRow) -> f64;
+    let specs: [(&str, Vec<(&str, Pick)>); 2] = [
+        (
+            "episode outcome (DAgger)",
+            vec![
+                ("policy success", |r| r.policy_success),
+                ("policy failure", |r| r.policy_failure),
+                ("expert success", |r| r.expert_success),
+                ("expert failure", |r| r.expert_failure),
+            ],
+        ),
+        ("action MSE", vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
+    ];
+    for (panel, (title, series)) in panels.iter().zip(specs) {
+        let values: Vec<f64> = series.iter().flat_map(|(_, f)| log.iter().map(f)).filter(|v| v.is_finite()).collect();
+        let hi = values.iter().copied().fold(1e-6, f64::max);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, 0.0..hi * 1.05)
+            .map_err(err)?;
+        chart.configure_mesh().x_desc("round").draw().map_err(err)?;
+        for (i, (name, f)) in series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let pts: Vec<(f64, f64)> = log.iter().filter(|r| f(r).is_finite()).map(|r| (r.round as f64, f(r))).collect();
+            chart
+                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                .map_err(err)?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
 }
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {

@@ -405,7 +405,26 @@ impl Env {
         self.decimation
     }
 
-    fn command(&self) -> EeCommand {
+    /// The measured state and the command of the current step, as a controller on the robot
+    /// would get them (the simulator's state, its wheel contacts and clock).
+    pub fn with_measurement<R>(&self, f: impl FnOnce(&Measurement<'_>, &EeCommand) -> R) -> R {
+        let (contact, _) = self.sim.wheel_contacts();
+        let m = Measurement { t_s: self.sim.time_s(), q: &self.q, v: &self.v, wheel_contact: &contact };
+        f(&m, &self.command())
+    }
+
+    /// The robot.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &EnvSettings {
+        &self.settings
+    }
+
+    /// The current command: the target and `eps_ref` at this step.
+    pub fn command(&self) -> EeCommand {
         let t = self.steps as f64 * self.decimation as f64 * self.settings.sim.dt_s;
         EeCommand { world_from_target: self.target, eps_ref: self.schedule.at(t) }
     }
@@ -651,6 +670,11 @@ impl VecEnv {
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
         self.envs.is_empty()
+    }
+
+    /// The environments, mutable (for stepping them one by one).
+    pub fn envs_mut(&mut self) -> &mut [Env] {
+        &mut self.envs
     }
 
     /// The environments.

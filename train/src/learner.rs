@@ -328,6 +328,28 @@ impl Learner {
         to_vec(m.critic.forward(tensor2::<InferBackend>(critic_obs, n, self.dims.critic, &d)))
     }
 
+    /// One Adam step of behaviour cloning at learning rate `lr`: the actor's mean on `n`
+    /// normalised observations toward `labels`, the error of action k weighted by `weights[k]`
+    /// (mean of the squared weighted errors over samples and actions, plain actor); returns the
+    /// loss before the step.
+    pub fn imitate(&mut self, obs: &[f32], labels: &[f32], weights: &[f32], n: usize, lr: f64) -> f64 {
+        let d = self.device;
+        let Dims { obs: od, act: ad, .. } = self.dims;
+        let mu = self.model.actor.forward(tensor2::<TrainBackend>(obs, n, od, &d));
+        let w = tensor2::<TrainBackend>(weights, 1, ad, &d);
+        let loss = ((mu - tensor2::<TrainBackend>(labels, n, ad, &d)) * w).powf_scalar(2.0).mean();
+        let value = to_vec(loss.clone().inner()).first().copied().unwrap_or(f32::NAN) as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        self.model = self.optim.step(lr, self.model.clone(), grads);
+        value
+    }
+
+    /// Sets every action's standard deviation to `std`.
+    pub fn set_std(&mut self, std: f64) {
+        let ad = self.dims.act;
+        self.model.log_std = Param::from_tensor(Tensor::from_data(TensorData::new(vec![std.ln() as f32; ad], [ad]), &self.device));
+    }
+
     /// PPO epochs over `rollout` in shuffled minibatches drawn from `rng`.
     pub fn update(&mut self, rollout: &Rollout, rng: &mut ChaCha8Rng) -> UpdateStats {
         let Dims { obs: od, critic: cd, act: ad, privileged: pd, history: hd, latent } = self.dims;

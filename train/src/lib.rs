@@ -6,6 +6,8 @@
 //!   through the runner's own contract code ([`wqm_policy::PolicyIo`]), rewarded by the RFM
 //!   ([`wqm_policy::rfm`]), with the seed's failure conditions, domain randomisation and a
 //!   terrain curriculum;
+//! - [`imitate`]: the warm start by imitation of the whole-body QP controller (behaviour
+//!   cloning, then DAgger), its labels the exact inverse of the policy's PD;
 //! - [`ppo`]: PPO's arithmetic (GAE, normaliser, losses as values, KL, learning-rate schedule),
 //!   each checked against hand-computed cases.
 #![warn(missing_docs)]
@@ -13,6 +15,7 @@
 
 pub mod cmd;
 pub mod env;
+pub mod imitate;
 pub mod learner;
 pub mod onnx;
 pub mod ppo;

@@ -30,6 +30,16 @@ pub struct TrainSettings {
     pub seed: u64,
     /// Parallel environments (default 64).
     pub envs: usize,
+    /// Physics steps of 2 ms per policy step in the deploy contract (default 10: the seed's
+    /// 50 Hz); the environments hold each action this long.
+    pub decimation: usize,
+    /// Factor on the robot's PD stiffness Kp of the legs and arm in the deploy contract
+    /// (default 1).
+    pub kp_scale: f64,
+    /// Factor on the robot's PD damping Kd of the legs and arm (default 1; with the 2 ms
+    /// physics step the robot's damping on the light arm joints is near the explicit
+    /// integrator's limit, see `models/policies/README.md`).
+    pub kd_scale: f64,
     /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
     pub steps_per_env: usize,
     /// Iterations (default 500).
@@ -49,6 +59,8 @@ pub struct TrainSettings {
     pub ppo: PpoSettings,
     /// Network sizes.
     pub network: NetworkSettings,
+    /// Warm start by imitation of a whole-body QP controller before PPO (off by default).
+    pub imitation: crate::imitate::ImitationSettings,
 }
 
 impl Default for TrainSettings {
@@ -56,6 +68,9 @@ impl Default for TrainSettings {
         Self {
             seed: 0,
             envs: 64,
+            decimation: 10,
+            kp_scale: 1.0,
+            kd_scale: 1.0,
             steps_per_env: 24,
             iterations: 500,
             checkpoint_every: 50,
@@ -64,6 +79,7 @@ impl Default for TrainSettings {
             env: EnvSettings::default(),
             ppo: PpoSettings::default(),
             network: NetworkSettings::default(),
+            imitation: crate::imitate::ImitationSettings::default(),
         }
     }
 }
@@ -346,8 +362,27 @@ impl Trainer {
         if settings.envs == 0 || settings.steps_per_env == 0 {
             bail!("envs and steps_per_env must be at least 1 (got {} and {})", settings.envs, settings.steps_per_env);
         }
+        settings.imitation.validate().map_err(anyhow::Error::msg)?;
         let latent = settings.network.latent_dim;
-        let contract = if latent > 0 { student_contract(robot)? } else { actor_contract(robot)? };
+        if settings.decimation == 0 {
+            bail!("decimation must be at least 1 physics step per policy step (got 0)");
+        }
+        let mut contract = if latent > 0 { student_contract(robot)? } else { actor_contract(robot)? };
+        for (name, x) in [("kp_scale", settings.kp_scale), ("kd_scale", settings.kd_scale)] {
+            if !(x > 0.0 && x.is_finite()) {
+                bail!("{name} = {x}: expected a positive factor on the robot's PD gains");
+            }
+        }
+        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 {
+            let mut c = contract.config.clone();
+            c.decimation = settings.decimation;
+            // Legs and arm only: the wheels' damper is their velocity servo.
+            for k in (0..c.kp.len()).filter(|&k| !contract.is_wheel[k]) {
+                c.kp[k] *= settings.kp_scale;
+                c.kd[k] *= settings.kd_scale;
+            }
+            contract = Contract::resolve(c, robot).map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
         let envs = VecEnv::new(robot, &contract, &settings.env, settings.envs, settings.seed).map_err(anyhow::Error::msg).context("environment settings")?;
         let (od, ad) = (envs.obs_dim, envs.act_dim);
         let hd = contract.config.history_length * contract.history_frame_dim;
@@ -408,6 +443,25 @@ impl Trainer {
     /// The environments.
     pub fn envs(&self) -> &VecEnv {
         &self.envs
+    }
+
+    /// The environments, mutable.
+    pub fn envs_mut(&mut self) -> &mut VecEnv {
+        &mut self.envs
+    }
+
+    /// Raw observations (`k * obs_dim`) through the observation normaliser, its statistics
+    /// first updated with them when `update`.
+    pub fn normalize_obs(&mut self, raw: &[f32], update: bool) -> Vec<f32> {
+        let od = self.learner.dims.obs;
+        let mut x: Vec<f64> = raw.iter().map(|&v| v as f64).collect();
+        if update {
+            self.obs_normalizer.update(&x);
+        }
+        for c in x.chunks_mut(od) {
+            self.obs_normalizer.normalize(c);
+        }
+        x.iter().map(|&v| v as f32).collect()
     }
 
     /// Normalised inputs of the current states: observation, critic input, privileged state and

@@ -48,6 +48,10 @@ enum Command {
         /// Task: reach (the seed's) or arm_pose (a small check of the machinery).
         #[arg(long)]
         task: Option<String>,
+        /// DAgger rounds of the warm start by imitation of the WBC (overrides
+        /// `imitation.rounds`; 0 skips it).
+        #[arg(long)]
+        imitation_rounds: Option<usize>,
         /// Write wall times as 0 in the log.
         #[arg(long)]
         no_timing: bool,
@@ -103,8 +107,8 @@ struct CompareCli {
     /// Built-in scenario name or a scenario TOML file (default: fixed_points with a few trials).
     #[arg(long)]
     scenario: Option<String>,
-    /// Comma-separated: hqp, wqp, policy:FILE.onnx[+ENCODER.onnx][@DEPLOY.toml].
-    #[arg(long, default_value = "hqp,wqp")]
+    /// Comma-separated: hqp, wqp, rfm (the bundled policy), policy:FILE.onnx[+ENCODER.onnx][@DEPLOY.toml].
+    #[arg(long, default_value = "hqp,wqp,rfm")]
     controllers: String,
     /// Trials (default: the scenario's own number; 4 for the embedded default comparison).
     #[arg(long)]
@@ -334,7 +338,7 @@ fn run(cli: Cli) -> Result<()> {
                 anyhow::bail!("wqm replay needs the viz feature: cargo run --release -p wqm-compare --features viz --bin wqm -- replay ...");
             }
         }
-        Command::Train { config, resume, out, iterations, envs, seed, task, no_timing, quiet } => {
+        Command::Train { config, resume, out, iterations, envs, seed, task, imitation_rounds, no_timing, quiet } => {
             let robot = wqm_models::Robot::wqm()?;
             let task = match task.as_deref() {
                 None => None,
@@ -342,7 +346,7 @@ fn run(cli: Cli) -> Result<()> {
                 Some("arm_pose") => Some(wqm_train::Task::ArmPose),
                 Some(other) => anyhow::bail!("--task {other}: expected reach or arm_pose"),
             };
-            let args = wqm_train::cmd::TrainArgs { config, resume, out: out.clone(), iterations, envs, seed, task, no_timing, verbose: !quiet };
+            let args = wqm_train::cmd::TrainArgs { config, resume, out: out.clone(), iterations, envs, seed, task, imitation_rounds, no_timing, verbose: !quiet };
             let r = wqm_train::cmd::train(&robot, &args)?;
             let o = out.display();
             let spec = if out.join("estimator.onnx").is_file() {

@@ -1,0 +1,48 @@
+//! The WBC expert acting through the policy's PD (the imitation labels executed as actions):
+//! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`.
+use wqm_train::env::{Env, EnvSettings, Task};
+use wqm_train::imitate::{Expert, ExpertKind};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let dec: usize = args.get(1).map_or(Ok(10), |s| s.parse())?;
+    let episodes: usize = args.get(2).map_or(Ok(8), |s| s.parse())?;
+    let lookahead = args.get(3).is_none_or(|s| s == "1");
+    let nominal = args.get(4).is_none_or(|s| s == "1");
+    let robot = wqm_models::Robot::wqm()?;
+    let mut c = wqm_train::trainer::actor_contract(&robot)?.config;
+    c.decimation = dec;
+    // Optional gain scales (KP_SCALE, KD_SCALE) to probe how the PD and the held labels interact.
+    let scale = |name: &str| std::env::var(name).ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(1.0);
+    let (kp_s, kd_s) = (scale("KP_SCALE"), scale("KD_SCALE"));
+    let wheel = wqm_train::trainer::actor_contract(&robot)?.is_wheel;
+    for k in (0..c.kp.len()).filter(|&k| !wheel[k]) {
+        c.kp[k] *= kp_s;
+        c.kd[k] *= kd_s;
+    }
+    let contract = wqm_policy::Contract::resolve(c, &robot).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let settings = if nominal { EnvSettings::nominal(Task::Reach) } else { EnvSettings::default() };
+    let mut env = Env::new(&robot, contract.clone(), settings, 7).map_err(anyhow::Error::msg)?;
+    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), lookahead)?;
+    expert.reset(&env);
+    let period = dec as f64 * 0.002;
+    let mut a = vec![0.0f32; contract.joint_map.len()];
+    let mut done = 0;
+    let mut fails = 0;
+    while done < episodes {
+        let target = env.target();
+        let ok = expert.label(&env, &contract, period, &mut a);
+        let out = env.step(&a).map_err(anyhow::Error::msg)?;
+        if !ok {
+            eprint!("!");
+        }
+        if let Some(e) = out.episode {
+            done += 1;
+            fails += usize::from(e.failed);
+            println!("episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2})", e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z);
+            expert.reset(&env);
+        }
+    }
+    println!("decimation {dec}: {fails}/{episodes} failed");
+    Ok(())
+}

@@ -1,0 +1,465 @@
+//! Warm start by imitation of a whole-body QP controller: behaviour cloning, then DAgger on the
+//! policy's own states (Ross et al. 2011), before PPO fine-tuning with the RFM.
+//!
+//! The expert is `wqm-wbc` (WQP by default), run on the environment's measured state and
+//! command, exactly as it runs on the robot. It outputs torques; the policy outputs joint
+//! targets for a PD held over one policy period `T`. The label is the action whose PD gives the
+//! expert's torque on average over the period, if the joint keeps its velocity:
+//!
+//! ```text
+//! legs, arm:  q* = q + qdot T / 2 + (tau + Kd qdot) / Kp      a = (q* - q_default) / s
+//! wheels:     qdot* = qdot + tau / Kd                         a = qdot* / s_w
+//! ```
+//!
+//! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). Each round,
+//! every environment runs episodes acted by the expert (through the same PD, with probability
+//! `beta`, drawn per episode) or by the current policy's mean action; every visited state gets the
+//! expert's label; the aggregated data set trains the actor's mean. The loss is the error in
+//! what matters, the torque: action k's error times `Kp_k s_k` (wheels `Kd_k s_k`) over the
+//! joint's torque limit, squared and averaged (the PD torque error at the policy step as a
+//! fraction of the limit), so that no joint group dominates by its units.
+//! Episodes acted by the policy measure it (success, failure) on its own states.
+
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use wqm_models::{Controller, Robot};
+use wqm_policy::Contract;
+use wqm_wbc::{Mode, WbcController, WbcSettings};
+
+use crate::env::Env;
+use crate::trainer::Trainer;
+
+/// Which whole-body controller is the expert.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExpertKind {
+    /// The weighted QP (default: the faster one).
+    #[default]
+    Wqp,
+    /// The hierarchical QP.
+    Hqp,
+}
+
+/// The imitation phase (`[imitation]`; `rounds = 0`, the default, skips it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImitationSettings {
+    /// DAgger rounds (default 0: no imitation phase).
+    pub rounds: usize,
+    /// Policy steps per environment per round (default 50).
+    pub steps_per_env: usize,
+    /// Probability that an episode is acted by the expert, at the first round (default 1.0:
+    /// round 1 is behaviour cloning of the expert's own trajectories).
+    pub beta_start: f64,
+    /// ... and from `beta_rounds` rounds on (default 0.0: pure DAgger).
+    pub beta_end: f64,
+    /// Rounds over which beta goes linearly from `beta_start` to `beta_end` (default 10).
+    pub beta_rounds: usize,
+    /// Adam steps on the aggregated data per round (default 200).
+    pub updates_per_round: usize,
+    /// Minibatch size (default 512).
+    pub minibatch: usize,
+    /// Learning rate (default 1e-3).
+    pub learning_rate: f64,
+    /// Samples kept (the oldest dropped beyond; default 500 000).
+    pub max_samples: usize,
+    /// The expert (`wqp` or `hqp`).
+    pub expert: ExpertKind,
+    /// Label with the velocity term `qdot T / 2` (default true; false: the instantaneous
+    /// inverse of the PD).
+    pub lookahead: bool,
+    /// Action standard deviation PPO starts from after the imitation phase (default 0.2).
+    pub std_after: f64,
+}
+
+impl Default for ImitationSettings {
+    fn default() -> Self {
+        Self {
+            rounds: 0,
+            steps_per_env: 50,
+            beta_start: 1.0,
+            beta_end: 0.0,
+            beta_rounds: 10,
+            updates_per_round: 200,
+            minibatch: 512,
+            learning_rate: 1e-3,
+            max_samples: 500_000,
+            expert: ExpertKind::Wqp,
+            lookahead: true,
+            std_after: 0.2,
+        }
+    }
+}
+
+impl ImitationSettings {
+    /// Checks the ranges, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let unit = |name: &str, x: f64| if (0.0..=1.0).contains(&x) { Ok(()) } else { Err(format!("imitation.{name} = {x}: expected a probability in [0, 1]")) };
+        unit("beta_start", self.beta_start)?;
+        unit("beta_end", self.beta_end)?;
+        if self.rounds > 0 && (self.steps_per_env == 0 || self.minibatch == 0 || self.max_samples < self.minibatch) {
+            return Err(format!(
+                "imitation: steps_per_env ({}) and minibatch ({}) must be at least 1 and max_samples ({}) at least the minibatch",
+                self.steps_per_env, self.minibatch, self.max_samples
+            ));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!("imitation.learning_rate = {}: expected a positive number", self.learning_rate));
+        }
+        if !(self.std_after > 0.0 && self.std_after.is_finite()) {
+            return Err(format!("imitation.std_after = {}: expected a positive standard deviation", self.std_after));
+        }
+        Ok(())
+    }
+
+    /// The expert's share of episodes at round `r` (0-based).
+    pub fn beta(&self, r: usize) -> f64 {
+        if self.beta_rounds == 0 || r >= self.beta_rounds {
+            return if self.beta_rounds == 0 && r == 0 { self.beta_start } else { self.beta_end };
+        }
+        self.beta_start + (self.beta_end - self.beta_start) * r as f64 / self.beta_rounds as f64
+    }
+}
+
+/// One row of the imitation log.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ImitationRow {
+    /// Round (1-based).
+    pub round: usize,
+    /// Environment steps so far (all rounds).
+    pub env_steps: u64,
+    /// Expert share of episodes this round.
+    pub beta: f64,
+    /// Samples in the data set after this round.
+    pub samples: usize,
+    /// Loss of the actor on this round's new samples, before training on them (how well the
+    /// policy predicted the expert on states it had not seen): mean squared PD torque error
+    /// over the torque limit.
+    pub fresh_loss: f64,
+    /// Mean training loss over this round's Adam steps.
+    pub train_loss: f64,
+    /// Episodes acted by the policy that ended this round.
+    pub policy_episodes: usize,
+    /// Their success rate (at the target at the end: 5 cm, 0.1 rad by default).
+    pub policy_success: f64,
+    /// Their failure rate (the seed's failure conditions).
+    pub policy_failure: f64,
+    /// Episodes acted by the expert that ended this round.
+    pub expert_episodes: usize,
+    /// Their success rate.
+    pub expert_success: f64,
+    /// Their failure rate.
+    pub expert_failure: f64,
+    /// Rollout wall time, s.
+    pub rollout_s: f64,
+    /// Update wall time, s.
+    pub update_s: f64,
+}
+
+/// Columns of `imitation_log.csv`.
+pub const IMITATION_COLUMNS: &[&str] = &[
+    "round",
+    "env_steps",
+    "beta",
+    "samples",
+    "fresh_loss",
+    "train_loss",
+    "policy_episodes",
+    "policy_success",
+    "policy_failure",
+    "expert_episodes",
+    "expert_success",
+    "expert_failure",
+    "rollout_s",
+    "update_s",
+];
+
+impl ImitationRow {
+    /// The CSV line (NaN as an empty cell; wall times 0 without `timing`).
+    pub fn to_csv(&self, timing: bool) -> String {
+        let f = |x: f64| if x.is_finite() { format!("{x}") } else { String::new() };
+        let t = |x: f64| if timing { f(x) } else { "0".to_string() };
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.round,
+            self.env_steps,
+            f(self.beta),
+            self.samples,
+            f(self.fresh_loss),
+            f(self.train_loss),
+            self.policy_episodes,
+            f(self.policy_success),
+            f(self.policy_failure),
+            self.expert_episodes,
+            f(self.expert_success),
+            f(self.expert_failure),
+            t(self.rollout_s),
+            t(self.update_s)
+        )
+    }
+}
+
+/// The log as CSV with its header.
+pub fn imitation_csv(rows: &[ImitationRow], timing: bool) -> String {
+    let mut s = IMITATION_COLUMNS.join(",");
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.to_csv(timing));
+        s.push('\n');
+    }
+    s
+}
+
+/// The expert of one environment.
+pub struct Expert {
+    wbc: WbcController,
+    tau: Vec<f64>,
+    lookahead: bool,
+}
+
+impl std::fmt::Debug for Expert {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Expert").field("name", &self.wbc.name()).finish()
+    }
+}
+
+impl Expert {
+    /// An expert of `kind` with `settings` (the solver's wall-time limit lifted to 1 s so labels
+    /// do not depend on the machine's load, as in comparisons).
+    pub fn new(robot: &Robot, kind: ExpertKind, mut settings: WbcSettings, lookahead: bool) -> Result<Self> {
+        settings.solver.time_limit_s = settings.solver.time_limit_s.max(1.0);
+        let mode = match kind {
+            ExpertKind::Wqp => Mode::Weighted,
+            ExpertKind::Hqp => Mode::Hierarchical,
+        };
+        let wbc = WbcController::new(robot, mode, settings)?;
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead })
+    }
+
+    /// The expert's torques of the last [`Expert::label`] call (model joint order).
+    pub fn torques(&self) -> &[f64] {
+        &self.tau
+    }
+
+    /// Starts an episode at the environment's current state.
+    pub fn reset(&mut self, env: &Env) {
+        let wbc = &mut self.wbc;
+        env.with_measurement(|m, _| wbc.reset(m));
+    }
+
+    /// The expert's torques at the environment's current state, turned into the action (policy
+    /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
+    /// whether the expert solved (a fallback still gives a label: its fallback torques).
+    pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
+        let Self { wbc, tau, lookahead } = self;
+        env.with_measurement(|m, command| {
+            let status = wbc.control(m, command, tau);
+            let model = &env.robot().model;
+            let cfg = &contract.config;
+            let clip = cfg.action_clip;
+            for (k, &j) in contract.joint_map.iter().enumerate() {
+                let joint = &model.joints()[j];
+                let (q, qd) = (m.q[joint.idx_q], m.v[joint.idx_v]);
+                let t = tau[j];
+                let a = if contract.is_wheel[k] {
+                    let kd = cfg.kd[k].max(1e-9);
+                    (qd + t / kd) / contract.scale[k]
+                } else {
+                    let kp = cfg.kp[k].max(1e-9);
+                    let ahead = if *lookahead { qd * period_s / 2.0 } else { 0.0 };
+                    (q + ahead + (t + cfg.kd[k] * qd) / kp - cfg.default_joint_pos[k]) / contract.scale[k]
+                };
+                out[k] = if a.is_finite() { a.clamp(-clip, clip) as f32 } else { 0.0 };
+            }
+            matches!(status, wqm_models::ControlStatus::Ok)
+        })
+    }
+}
+
+/// Per action (policy order): the PD torque per unit of action over the joint's torque limit,
+/// `Kp s / tau_max` (wheels `Kd s / tau_max`).
+pub fn torque_weights(contract: &Contract) -> Vec<f32> {
+    let cfg = &contract.config;
+    (0..contract.joint_map.len())
+        .map(|k| {
+            let gain = if contract.is_wheel[k] { cfg.kd[k] } else { cfg.kp[k] };
+            (gain * contract.scale[k] / contract.torque_limits[k].max(1e-9)) as f32
+        })
+        .collect()
+}
+
+/// The aggregated data set: raw observations and labels.
+#[derive(Clone, Debug, Default)]
+struct DataSet {
+    obs: Vec<f32>,
+    labels: Vec<f32>,
+}
+
+impl DataSet {
+    fn len(&self, od: usize) -> usize {
+        self.obs.len() / od.max(1)
+    }
+
+    /// Appends, then drops the oldest beyond `max` samples.
+    fn push(&mut self, obs: &[f32], labels: &[f32], od: usize, ad: usize, max: usize) {
+        self.obs.extend_from_slice(obs);
+        self.labels.extend_from_slice(labels);
+        let n = self.len(od);
+        if n > max {
+            let drop = n - max;
+            self.obs.drain(..drop * od);
+            self.labels.drain(..drop * ad);
+        }
+    }
+}
+
+/// The imitation phase of a run: experts beside the trainer's environments, the data set and
+/// the log.
+pub struct Imitation {
+    /// Settings.
+    pub settings: ImitationSettings,
+    experts: Vec<Expert>,
+    /// Per environment: the current episode is acted by the expert.
+    expert_acts: Vec<bool>,
+    data: DataSet,
+    /// Rounds done.
+    pub round: usize,
+    /// The log.
+    pub log: Vec<ImitationRow>,
+    rng: ChaCha8Rng,
+}
+
+impl std::fmt::Debug for Imitation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Imitation").field("round", &self.round).field("experts", &self.experts.len()).finish()
+    }
+}
+
+impl Imitation {
+    /// Experts for each of the trainer's environments (WBC settings: the defaults).
+    pub fn new(robot: &Robot, trainer: &mut Trainer, settings: ImitationSettings) -> Result<Self> {
+        settings.validate().map_err(anyhow::Error::msg)?;
+        if trainer.learner.dims.latent > 0 {
+            bail!("imitation trains a plain actor on the observation: set network.latent_dim = 0 (the expert's full-state view takes the teacher's place)");
+        }
+        let experts = (0..trainer.envs().len())
+            .map(|_| Expert::new(robot, settings.expert, WbcSettings::default(), settings.lookahead))
+            .collect::<Result<Vec<_>>>()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(trainer.settings.seed);
+        rng.set_stream(2_000_000);
+        let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng };
+        trainer.envs_mut().reset_all().map_err(anyhow::Error::msg)?;
+        let beta = im.settings.beta(0);
+        for (i, e) in trainer.envs().envs().iter().enumerate() {
+            im.experts[i].reset(e);
+            im.expert_acts[i] = im.rng.random::<f64>() < beta;
+        }
+        Ok(im)
+    }
+
+    /// One DAgger round: rollouts (expert or policy per episode, every state labelled by the
+    /// expert), aggregation, `updates_per_round` Adam steps on the actor's mean.
+    pub fn round(&mut self, trainer: &mut Trainer) -> Result<ImitationRow> {
+        let s = self.settings.clone();
+        let beta = s.beta(self.round);
+        let contract = trainer.contract().clone();
+        let n = trainer.envs().len();
+        let od = trainer.envs().obs_dim;
+        let ad = trainer.envs().act_dim;
+        let period = trainer.envs().envs().first().map_or(0.02, |e| e.decimation() as f64 * e.settings().sim.dt_s);
+        let t0 = Instant::now();
+        let (mut new_obs, mut new_labels) = (Vec::with_capacity(n * s.steps_per_env * od), Vec::with_capacity(n * s.steps_per_env * ad));
+        let (mut policy_eps, mut expert_eps) = (Vec::new(), Vec::new());
+        for _ in 0..s.steps_per_env {
+            let obs_raw: Vec<f32> = trainer.envs().envs().iter().flat_map(|e| e.observation().iter().copied()).collect();
+            let normed = trainer.normalize_obs(&obs_raw, true);
+            let mu = trainer.learner.actor_mean(&normed, &[], &[], n);
+            let expert_acts = &self.expert_acts;
+            let results: Vec<Result<(Vec<f32>, Option<crate::env::EpisodeInfo>)>> = trainer
+                .envs_mut()
+                .envs_mut()
+                .par_iter_mut()
+                .zip(self.experts.par_iter_mut())
+                .enumerate()
+                .map(|(i, (env, expert))| {
+                    let mut label = vec![0.0f32; ad];
+                    expert.label(env, &contract, period, &mut label);
+                    let action = if expert_acts[i] { &label[..] } else { &mu[i * ad..(i + 1) * ad] };
+                    let out = env.step(action).map_err(anyhow::Error::msg)?;
+                    if out.episode.is_some() {
+                        expert.reset(env);
+                    }
+                    Ok((label, out.episode))
+                })
+                .collect();
+            new_obs.extend_from_slice(&obs_raw);
+            for (i, r) in results.into_iter().enumerate() {
+                let (label, episode) = r?;
+                new_labels.extend_from_slice(&label);
+                if let Some(e) = episode {
+                    if self.expert_acts[i] { expert_eps.push(e) } else { policy_eps.push(e) }
+                    self.expert_acts[i] = self.rng.random::<f64>() < beta;
+                }
+            }
+        }
+        let rollout_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        // How well the policy predicted the expert on the new states, before learning them.
+        let fresh = trainer.normalize_obs(&new_obs, false);
+        let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);
+        let weights = torque_weights(&contract);
+        let fresh_loss = fresh_mu.iter().zip(&new_labels).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum::<f64>()
+            / new_labels.len().max(1) as f64;
+        self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);
+        let m = self.data.len(od);
+        let mut train_loss = 0.0;
+        let b = s.minibatch.min(m);
+        for _ in 0..s.updates_per_round {
+            let idx: Vec<usize> = (0..b).map(|_| self.rng.random_range(0..m)).collect();
+            let obs: Vec<f32> = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
+            let labels: Vec<f32> = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
+            let x = trainer.normalize_obs(&obs, false);
+            train_loss += trainer.learner.imitate(&x, &labels, &weights, b, s.learning_rate);
+        }
+        train_loss /= s.updates_per_round.max(1) as f64;
+        let update_s = t1.elapsed().as_secs_f64();
+        self.round += 1;
+        trainer.env_steps += (n * s.steps_per_env) as u64;
+        let rate = |eps: &[crate::env::EpisodeInfo], f: fn(&crate::env::EpisodeInfo) -> bool| {
+            if eps.is_empty() {
+                f64::NAN
+            } else {
+                eps.iter().filter(|e| f(e)).count() as f64 / eps.len() as f64
+            }
+        };
+        let row = ImitationRow {
+            round: self.round,
+            env_steps: trainer.env_steps,
+            beta,
+            samples: m,
+            fresh_loss,
+            train_loss,
+            policy_episodes: policy_eps.len(),
+            policy_success: rate(&policy_eps, |e| e.success),
+            policy_failure: rate(&policy_eps, |e| e.failed),
+            expert_episodes: expert_eps.len(),
+            expert_success: rate(&expert_eps, |e| e.success),
+            expert_failure: rate(&expert_eps, |e| e.failed),
+            rollout_s,
+            update_s,
+        };
+        self.log.push(row.clone());
+        Ok(row)
+    }
+
+    /// Ends the phase: PPO starts from the cloned actor with `std_after`, on fresh episodes.
+    pub fn finish(&self, trainer: &mut Trainer) -> Result<()> {
+        trainer.learner.set_std(self.settings.std_after);
+        trainer.envs_mut().reset_all().map_err(anyhow::Error::msg)
+    }
+}

@@ -1,0 +1,111 @@
+//! The imitation warm start: the expert's labels are the exact inverse of the policy's PD, the
+//! settings are checked by name, and DAgger fits the expert on its own and the policy's states.
+
+use wqm_models::{Measurement, Robot};
+use wqm_train::env::{EnvSettings, Task};
+use wqm_train::imitate::{Expert, ExpertKind, Imitation, ImitationSettings};
+use wqm_train::learner::NetworkSettings;
+use wqm_train::{Env, TrainSettings, Trainer};
+
+#[test]
+fn a_label_through_the_policys_pd_gives_the_experts_torques() {
+    let robot = Robot::wqm().unwrap();
+    let contract = wqm_train::actor_contract(&robot).unwrap();
+    let mut env = Env::new(&robot, contract.clone(), EnvSettings::nominal(Task::Reach), 5).unwrap();
+    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), false).unwrap();
+    expert.reset(&env);
+    let n = contract.joint_map.len();
+    let mut label = vec![0.0f32; n];
+    // A few steps in, so that the joints move and the wheels turn.
+    for _ in 0..5 {
+        expert.label(&env, &contract, 0.02, &mut label);
+        env.step(&label).unwrap();
+    }
+    assert!(expert.label(&env, &contract, 0.02, &mut label), "the expert solved");
+    let tau_expert = expert.torques().to_vec();
+    // The runner's own PD on the label, at the same state.
+    let mut io = wqm_policy::PolicyIo::new(&robot, contract.clone());
+    io.apply_action(&label).unwrap();
+    let mut tau_pd = vec![0.0; n];
+    env.with_measurement(|m: &Measurement<'_>, _| io.torques(m, false, None, &mut tau_pd));
+    let moving = env.with_measurement(|m, _| m.v.rows(6, n).amax());
+    assert!(moving > 1e-3, "the joints move ({moving})");
+    for j in 0..n {
+        // f32 actions: a relative error of ~1e-7 times Kp s in torque.
+        let tol = 1e-3 * (1.0 + tau_expert[j].abs());
+        assert!((tau_pd[j] - tau_expert[j]).abs() < tol, "joint {j}: PD {} vs expert {}", tau_pd[j], tau_expert[j]);
+    }
+    assert!(tau_expert.iter().any(|t| t.abs() > 1.0), "a non-trivial torque: {tau_expert:?}");
+}
+
+#[test]
+fn imitation_settings_are_checked_by_name_and_beta_decays_linearly() {
+    let s = ImitationSettings { beta_start: 1.0, beta_end: 0.0, beta_rounds: 4, ..ImitationSettings::default() };
+    let b: Vec<f64> = (0..6).map(|r| s.beta(r)).collect();
+    assert_eq!(b, vec![1.0, 0.75, 0.5, 0.25, 0.0, 0.0]);
+    let bad = ImitationSettings { beta_end: 1.5, ..ImitationSettings::default() };
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("beta_end") && e.contains("[0, 1]"), "{e}");
+    let bad = ImitationSettings { rounds: 1, minibatch: 0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("minibatch"));
+    let bad = ImitationSettings { std_after: 0.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("std_after"));
+    // A student with a latent cannot be cloned from the observation alone: said so.
+    let robot = Robot::wqm().unwrap();
+    let mut settings = small(0);
+    settings.network.latent_dim = 8;
+    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let e = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap_err().to_string();
+    assert!(e.contains("latent_dim = 0"), "{e}");
+    // The PD gain factors are checked too.
+    let e = Trainer::new(&robot, TrainSettings { kd_scale: 0.0, ..small(0) }).unwrap_err().to_string();
+    assert!(e.contains("kd_scale"), "{e}");
+}
+
+fn small(seed: u64) -> TrainSettings {
+    let mut env = EnvSettings::nominal(Task::Reach);
+    env.episode_s = 0.6;
+    TrainSettings {
+        seed,
+        envs: 4,
+        iterations: 0,
+        // The bundled policy's PD (softer damping, see models/policies/README.md).
+        kp_scale: 0.5,
+        kd_scale: 0.1,
+        env,
+        network: NetworkSettings { actor_hidden: vec![64, 64], critic_hidden: vec![32], latent_dim: 0, ..NetworkSettings::default() },
+        imitation: ImitationSettings { rounds: 8, steps_per_env: 15, beta_rounds: 4, updates_per_round: 100, minibatch: 128, ..ImitationSettings::default() },
+        ..TrainSettings::default()
+    }
+}
+
+#[test]
+fn dagger_fits_the_expert_and_a_fixed_seed_repeats_the_run() {
+    let robot = Robot::wqm().unwrap();
+    let run = |seed: u64| {
+        let settings = small(seed);
+        let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+        let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+        let rows: Vec<_> = (0..settings.imitation.rounds).map(|_| im.round(&mut t).unwrap()).collect();
+        im.finish(&mut t).unwrap();
+        (rows, t.export().unwrap().actor, t)
+    };
+    let (rows, actor, t) = run(3);
+    assert_eq!(rows.len(), 8);
+    assert_eq!(rows.last().unwrap().samples, 8 * 4 * 15);
+    assert_eq!(rows[0].beta, 1.0);
+    assert_eq!(rows[7].beta, 0.0);
+    // The first round's predictions are an untrained network's; by the last round the actor
+    // predicts the expert on states it has not seen (its own, under DAgger) far better.
+    let first = rows[0].fresh_loss;
+    let last = rows[5..].iter().map(|r| r.fresh_loss).sum::<f64>() / 3.0;
+    assert!(last < 0.6 * first, "fresh-state loss {first} -> {last} (mean of the last three rounds)");
+    assert!(rows[7].train_loss < rows[0].train_loss, "{rows:?}");
+    // PPO would start from the cloned actor with the configured std.
+    let std = t.learner.model.log_std.val().exp().into_data().to_vec::<f32>().unwrap();
+    assert!(std.iter().all(|s| (s - 0.2).abs() < 1e-6), "{std:?}");
+    let (rows2, actor2, _) = run(3);
+    let strip = |r: &[wqm_train::imitate::ImitationRow]| r.iter().map(|x| x.to_csv(false)).collect::<Vec<_>>();
+    assert_eq!(strip(&rows), strip(&rows2));
+    assert_eq!(actor, actor2, "same seed, same exported bytes");
+}
