@@ -292,7 +292,7 @@ fn unknown_scenarios_controllers_and_files_are_named_with_the_valid_choices() {
     );
     let (ok, _, err) = wqm(&["compare", "--controllers", "hqp,mpc"]);
     assert!(
-        !ok && err.contains("'mpc'") && err.contains("wqp") && err.contains("policy:FILE.onnx"),
+        !ok && err.contains("'mpc'") && err.contains("wqp") && err.contains("rfm") && err.contains("policy:FILE.onnx"),
         "{err}"
     );
     let (ok, _, err) = wqm(&["compare", "--controllers", "policy:missing.onnx"]);
@@ -398,4 +398,26 @@ fn qp_controllers_can_run_below_the_physics_rate_and_policies_keep_theirs() {
         // Logged rows stay at 50 Hz whatever the control rate: 0.2 s -> 10 rows.
         assert_eq!(out.steps_csv.lines().count(), 10);
     }
+}
+
+#[test]
+fn the_bundled_rfm_policy_runs_by_name_and_is_part_of_the_default_comparison() {
+    let dir = tmp("rfm_default");
+    let scenario = short_scenario(&dir);
+    let out = dir.join("out");
+    // The default controller list: every bundled controller, the policy included.
+    compare(&out, &scenario, &["--trials", "1", "--no-steps"]);
+    let trials = read(&out, "trials.csv");
+    for c in ["hqp", "wqp", "rfm"] {
+        assert!(trials.lines().any(|l| l.starts_with(&format!("{c},"))), "{c} missing:\n{trials}");
+    }
+    let manifest = read(&out, "manifest.json");
+    assert!(manifest.contains("\"rfm\""), "{manifest}");
+    // By name, alone, with its embedded files (no path needed).
+    let solo = dir.join("solo");
+    compare(&solo, &scenario, &["--trials", "1", "--no-steps", "--controllers", "rfm"]);
+    let solo_trials = read(&solo, "trials.csv");
+    let row = |t: &str| t.lines().find(|l| l.starts_with("rfm,")).map(str::to_string);
+    assert_eq!(row(&trials), row(&solo_trials), "the same trial alone or beside the QPs");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -30,6 +30,9 @@ pub enum ObsKind {
     EpsRef,
     /// The world-fixed target in the base frame: rotation row by row, then position (12).
     Command,
+    /// Base linear velocity in the base frame, m/s (3; legged_gym's `base_lin_vel`, from the
+    /// robot's state estimator, as the WBC uses it; not in the seed's observation).
+    BaseLinVel,
 }
 
 impl ObsKind {
@@ -38,7 +41,7 @@ impl ObsKind {
         match self {
             ObsKind::NonWheelJointPos => joints - wheels,
             ObsKind::JointVel | ObsKind::LastAction => joints,
-            ObsKind::EePosBase | ObsKind::BaseAngVel | ObsKind::ProjectedGravity => 3,
+            ObsKind::EePosBase | ObsKind::BaseAngVel | ObsKind::ProjectedGravity | ObsKind::BaseLinVel => 3,
             ObsKind::EeRotBase => 9,
             ObsKind::EpsRef => 1,
             ObsKind::Command => 12,

@@ -176,6 +176,7 @@ impl PolicyIo {
                 ObsKind::EeRotBase => rows(&(rt * ee.rotation)).iter().for_each(|x| push(*x, s, c)),
                 ObsKind::LastAction => last_action.iter().for_each(|a| push(*a, s, c)),
                 ObsKind::BaseAngVel => (3..6).for_each(|k| push(v[k], s, c)),
+                ObsKind::BaseLinVel => (0..3).for_each(|k| push(v[k], s, c)),
                 ObsKind::ProjectedGravity => {
                     let g = rt * Vector3::new(0.0, 0.0, -1.0);
                     g.iter().for_each(|x| push(*x, s, c));

@@ -40,6 +40,9 @@ pub struct TrainSettings {
     /// physics step the robot's damping on the light arm joints is near the explicit
     /// integrator's limit, see `models/policies/README.md`).
     pub kd_scale: f64,
+    /// Observation terms appended to the seed's (default none; `["base_lin_vel"]` gives the
+    /// policy the estimated base velocity the WBC uses).
+    pub observation_extra: Vec<wqm_policy::ObsKind>,
     /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
     pub steps_per_env: usize,
     /// Iterations (default 500).
@@ -71,6 +74,7 @@ impl Default for TrainSettings {
             decimation: 10,
             kp_scale: 1.0,
             kd_scale: 1.0,
+            observation_extra: Vec::new(),
             steps_per_env: 24,
             iterations: 500,
             checkpoint_every: 50,
@@ -373,8 +377,14 @@ impl Trainer {
                 bail!("{name} = {x}: expected a positive factor on the robot's PD gains");
             }
         }
-        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 {
+        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty() {
             let mut c = contract.config.clone();
+            for &name in &settings.observation_extra {
+                if c.observation.iter().any(|t| t.name == name) {
+                    bail!("observation_extra: {name:?} is already in the observation");
+                }
+                c.observation.push(wqm_policy::ObsTerm { name, dim: None, scale: 1.0, clip: f64::INFINITY });
+            }
             c.decimation = settings.decimation;
             // Legs and arm only: the wheels' damper is their velocity servo.
             for k in (0..c.kp.len()).filter(|&k| !contract.is_wheel[k]) {

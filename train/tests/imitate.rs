@@ -109,3 +109,36 @@ fn dagger_fits_the_expert_and_a_fixed_seed_repeats_the_run() {
     assert_eq!(strip(&rows), strip(&rows2));
     assert_eq!(actor, actor2, "same seed, same exported bytes");
 }
+
+#[test]
+fn an_extra_observation_term_is_appended_to_the_contract_and_observed() {
+    let robot = Robot::wqm().unwrap();
+    let plain = Trainer::new(&robot, small(0)).unwrap();
+    let settings = TrainSettings { observation_extra: vec![wqm_policy::ObsKind::BaseLinVel], ..small(0) };
+    let mut t = Trainer::new(&robot, settings).unwrap();
+    assert_eq!(t.contract().obs_dim, plain.contract().obs_dim + 3);
+    let deploy = t.export().unwrap().deploy;
+    assert!(deploy.contains("base_lin_vel"), "{deploy}");
+    // Move the robot, then the last three entries are the base velocity in the base frame.
+    let n = t.contract().joint_map.len();
+    let mut action = vec![0.0f32; n];
+    for (k, w) in t.contract().is_wheel.clone().iter().enumerate() {
+        if *w {
+            action[k] = 0.8;
+        }
+    }
+    let env = &mut t.envs_mut().envs_mut()[0];
+    for _ in 0..10 {
+        env.step(&action).unwrap();
+    }
+    let v = env.with_measurement(|m, _| [m.v[0], m.v[1], m.v[2]]);
+    let obs = env.observation();
+    let tail = &obs[obs.len() - 3..];
+    assert!(v[0].abs() > 0.05, "the robot drives: {v:?}");
+    for k in 0..3 {
+        assert!((tail[k] as f64 - v[k]).abs() < 1e-6, "{tail:?} vs {v:?}");
+    }
+    let twice = TrainSettings { observation_extra: vec![wqm_policy::ObsKind::BaseAngVel], ..small(0) };
+    let e = Trainer::new(&robot, twice).unwrap_err().to_string();
+    assert!(e.contains("already in the observation"), "{e}");
+}
