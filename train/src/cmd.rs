@@ -4,6 +4,8 @@
 //! OUT/settings.toml        the resolved TrainSettings (run it again with --config)
 //! OUT/train_log.csv        one row per iteration (LOG_COLUMNS)
 //! OUT/curves.svg           episode return, success and failure rate, action std per iteration
+//! OUT/imitation_log.csv    one row per DAgger round of the imitation warm start (IMITATION_COLUMNS)
+//! OUT/imitation.svg        the policy's and the expert's outcomes and the imitation loss per round
 //! OUT/checkpoint.json      the latest checkpoint (--resume OUT/checkpoint.json)
 //! OUT/checkpoints/iter_NNNNN.json   every --checkpoint-every iterations
 //! OUT/actor.onnx           the actor, normaliser inside, deploy TOML in its metadata
@@ -138,10 +140,10 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
                 write(&args.out.join("actor.onnx"), e.actor)?;
                 write(&args.out.join("deploy.toml"), e.deploy)?;
                 write(&args.out.join("checkpoint.json"), serde_json::to_string(&trainer.checkpoint()).context("checkpoint JSON")?)?;
+                imitation_svg(&args.out.join("imitation.svg"), &im.log)?;
             }
         }
         im.finish(&mut trainer)?;
-        imitation_svg(&args.out.join("imitation.svg"), &im.log)?;
         save(&trainer)?;
     }
     while trainer.iteration < total {
