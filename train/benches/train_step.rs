@@ -1,7 +1,9 @@
 //! The trainer's hot paths: one policy step of one environment (10 physics steps, readout,
 //! RFM reward, observation), the same for 16 environments in parallel, the actor-critic's
 //! rollout inference for 64 environments, and one PPO update (one epoch of four minibatches
-//! of 384 samples) with the default networks (256-128-64, ELU).
+//! of 384 samples) with the default networks (256-128-64, ELU); for the imitation warm start,
+//! the WQP expert's label of one state and one behaviour-cloning Adam step (512 samples, the
+//! bundled policy's 512-256-128 actor).
 //! Run: `cargo bench -p wqm-train --bench train_step`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -10,6 +12,7 @@ use std::hint::black_box;
 use wqm_models::Robot;
 use wqm_train::env::{EnvSettings, VecEnv};
 use wqm_train::learner::{ActorCritic, Dims, Learner, NetworkSettings, Rollout};
+use wqm_train::imitate::{Expert, ExpertKind};
 use wqm_train::{actor_contract, Env, PpoSettings, PRIVILEGED_DIM};
 
 fn benches(c: &mut Criterion) {
@@ -48,6 +51,21 @@ fn benches(c: &mut Criterion) {
         ..Rollout::default()
     };
     g.bench_function("ppo_update_1536_samples_4_minibatches", |b| b.iter(|| black_box(learner.update(&rollout, &mut rng).surrogate)));
+
+    // Imitation: the expert labels the state a policy step reached (the WQP solve dominates).
+    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), true).expect("expert");
+    let mut env = Env::new(&robot, contract.clone(), EnvSettings::nominal(wqm_train::Task::Reach), 2).expect("env");
+    expert.reset(&env);
+    let mut label = vec![0.0f32; 22];
+    g.bench_function("expert_label_wqp", |b| b.iter(|| black_box(expert.label(&env, &contract, 0.02, &mut label))));
+    env.step(&label).expect("step");
+    let model = ActorCritic::new(&NetworkSettings { latent_dim: 0, actor_hidden: vec![512, 256, 128], ..NetworkSettings::default() }, dims, &mut rng, &Default::default());
+    let mut learner = Learner::new(model, PpoSettings::default(), dims);
+    let b = 512;
+    let labels: Vec<f32> = (0..b * 22).map(|i| ((i as f32) * 0.13).sin()).collect();
+    let obs512: Vec<f32> = (0..b * 93).map(|i| ((i as f32) * 0.37).sin()).collect();
+    let weights = wqm_train::imitate::torque_weights(&contract);
+    g.bench_function("bc_step_512_samples", |bch| bch.iter(|| black_box(learner.imitate(&obs512, &labels, &weights, b, 1e-3))));
     g.finish();
 }
 

@@ -182,7 +182,7 @@ pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
                 ("expert failure", |r| r.expert_failure),
             ],
         ),
-        ("action MSE", vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
+        ("imitation loss (PD torque error / torque limit, squared)", vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
     ];
     for (panel, (title, series)) in panels.iter().zip(specs) {
         let values: Vec<f64> = series.iter().flat_map(|(_, f)| log.iter().map(f)).filter(|v| v.is_finite()).collect();

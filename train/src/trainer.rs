@@ -36,9 +36,9 @@ pub struct TrainSettings {
     /// Factor on the robot's PD stiffness Kp of the legs and arm in the deploy contract
     /// (default 1).
     pub kp_scale: f64,
-    /// Factor on the robot's PD damping Kd of the legs and arm (default 1; with the 2 ms
-    /// physics step the robot's damping on the light arm joints is near the explicit
-    /// integrator's limit, see `models/policies/README.md`).
+    /// Factor on the robot's PD damping Kd of the legs and arm (default 1; with targets held
+    /// over several 2 ms physics steps the robot's damping on the light wrist links is past
+    /// the explicit torque integration's stability limit, see `models/policies/README.md`).
     pub kd_scale: f64,
     /// Observation terms appended to the seed's (default none; `["base_lin_vel"]` gives the
     /// policy the estimated base velocity the WBC uses).
