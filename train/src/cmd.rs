@@ -164,15 +164,11 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
     Ok(TrainReport { last: trainer.log.last().cloned(), iterations: trainer.iteration, env_steps: trainer.env_steps, wall_s: t0.elapsed().as_secs_f64() })
 }
 
-/// Imitation curves: the policy's and the expert's success and failure rates, and the policy's
-/// error on fresh states, per round.
+/// Imitation curves: the policy's and the expert's success and failure rates, and the loss on
+/// fresh states and in training, per round.
 pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
-    let root = SVGBackend::new(path, (900, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let panels = root.split_evenly((2, 1));
-    let x_max = log.last().map_or(1, |r| r.round).max(1) as f64;
     type Pick = fn(&ImitationRow) -> f64;
-    let specs: [(&str, Vec<(&str, Pick)>); 2] = [
+    let specs: Vec<(&str, Vec<(&str, Pick)>)> = vec![
         (
             "episode outcome (DAgger)",
             vec![
@@ -184,30 +180,7 @@ pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
         ),
         ("imitation loss (PD torque error / torque limit, squared)", vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
     ];
-    for (panel, (title, series)) in panels.iter().zip(specs) {
-        let values: Vec<f64> = series.iter().flat_map(|(_, f)| log.iter().map(f)).filter(|v| v.is_finite()).collect();
-        let hi = values.iter().copied().fold(1e-6, f64::max);
-        let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..x_max, 0.0..hi * 1.05)
-            .map_err(err)?;
-        chart.configure_mesh().x_desc("round").draw().map_err(err)?;
-        for (i, (name, f)) in series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
-            let pts: Vec<(f64, f64)> = log.iter().filter(|r| f(r).is_finite()).map(|r| (r.round as f64, f(r))).collect();
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(err)?
-                .label(*name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-        }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
-    }
-    root.present().map_err(err)?;
-    Ok(())
+    panels_svg(path, 480, "round", log, |r| r.round as f64, &specs)
 }
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
@@ -216,32 +189,38 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 
 /// Training curves: mean episode return, success and failure rates, action std per iteration.
 pub fn curves_svg(path: &Path, log: &[LogRow]) -> Result<()> {
-    let root = SVGBackend::new(path, (900, 720)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let panels = root.split_evenly((3, 1));
-    let x_max = log.last().map_or(1, |r| r.iteration).max(1) as f64;
     type Pick = fn(&LogRow) -> f64;
-    let specs: [(&str, Vec<(&str, Pick)>); 3] = [
+    let specs: Vec<(&str, Vec<(&str, Pick)>)> = vec![
         ("mean episode return", vec![("return", |r| r.episode_return)]),
         ("episode outcome", vec![("success rate", |r| r.success_rate), ("failure rate", |r| r.failure_rate)]),
         ("action std / mean reward per step", vec![("action std", |r| r.action_std), ("mean reward", |r| r.mean_reward)]),
     ];
+    panels_svg(path, 720, "iteration", log, |r| r.iteration as f64, &specs)
+}
+
+/// One panel per `(title, series)` stacked in an SVG 900 px wide and `height` high, each series a
+/// line of `rows` over `x` (non-finite values left out), the y range covering the values and 0.
+fn panels_svg<T>(path: &Path, height: u32, x_desc: &str, rows: &[T], x: fn(&T) -> f64, specs: &[(&str, Vec<(&str, fn(&T) -> f64)>)]) -> Result<()> {
+    let root = SVGBackend::new(path, (900, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((specs.len(), 1));
+    let x_max = rows.last().map_or(1.0, x).max(1.0);
     for (panel, (title, series)) in panels.iter().zip(specs) {
-        let values: Vec<f64> = series.iter().flat_map(|(_, f)| log.iter().map(f)).filter(|v| v.is_finite()).collect();
+        let values: Vec<f64> = series.iter().flat_map(|(_, f)| rows.iter().map(f)).filter(|v| v.is_finite()).collect();
         let lo = values.iter().copied().fold(f64::INFINITY, f64::min).min(0.0);
         let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max).max(lo + 1e-6);
         let pad = 0.05 * (hi - lo);
         let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 16))
+            .caption(*title, ("sans-serif", 16))
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
             .map_err(err)?;
-        chart.configure_mesh().x_desc("iteration").draw().map_err(err)?;
+        chart.configure_mesh().x_desc(x_desc).draw().map_err(err)?;
         for (i, (name, f)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
-            let pts: Vec<(f64, f64)> = log.iter().filter(|r| f(r).is_finite()).map(|r| (r.iteration as f64, f(r))).collect();
+            let pts: Vec<(f64, f64)> = rows.iter().filter(|r| f(r).is_finite()).map(|r| (x(r), f(r))).collect();
             chart
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(err)?
