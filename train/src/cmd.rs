@@ -198,9 +198,12 @@ pub fn curves_svg(path: &Path, log: &[LogRow]) -> Result<()> {
     panels_svg(path, 720, "iteration", log, |r| r.iteration as f64, &specs)
 }
 
+/// A panel: its title and its named series, each a value of a row.
+type Panel<'a, T> = (&'a str, Vec<(&'a str, fn(&T) -> f64)>);
+
 /// One panel per `(title, series)` stacked in an SVG 900 px wide and `height` high, each series a
 /// line of `rows` over `x` (non-finite values left out), the y range covering the values and 0.
-fn panels_svg<T>(path: &Path, height: u32, x_desc: &str, rows: &[T], x: fn(&T) -> f64, specs: &[(&str, Vec<(&str, fn(&T) -> f64)>)]) -> Result<()> {
+fn panels_svg<T>(path: &Path, height: u32, x_desc: &str, rows: &[T], x: fn(&T) -> f64, specs: &[Panel<'_, T>]) -> Result<()> {
     let root = SVGBackend::new(path, (900, height)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((specs.len(), 1));
