@@ -12,12 +12,13 @@ fn main() -> anyhow::Result<()> {
     ck.settings.envs = 1;
     let mut t = wqm_train::Trainer::resume(&robot, ck, None)?;
     let contract = t.contract().clone();
-    let mut expert = Expert::new(&robot, t.settings.imitation.expert, wqm_wbc::WbcSettings::default(), true)?;
+    let mut expert = Expert::new(&robot, t.settings.imitation.expert, wqm_wbc::WbcSettings::default(), t.settings.imitation.lookahead)?;
+    let period = t.envs().envs()[0].decimation() as f64 * t.settings.env.sim.dt_s;
     expert.reset(&t.envs().envs()[0]);
     let mut label = vec![0.0f32; contract.joint_map.len()];
     for k in 0..steps {
         let a = t.act_mean(0);
-        expert.label(&t.envs().envs()[0], &contract, 0.002, &mut label);
+        expert.label(&t.envs().envs()[0], &contract, period, &mut label);
         let err: Vec<f32> = a.iter().zip(&label).map(|(x, y)| x - y).collect();
         let worst = err.iter().enumerate().max_by(|x, y| x.1.abs().total_cmp(&y.1.abs())).map(|(i, e)| (i, *e)).unwrap_or((0, 0.0));
         let rms = (err.iter().map(|e| e * e).sum::<f32>() / err.len() as f32).sqrt();
