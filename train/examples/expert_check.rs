@@ -1,5 +1,6 @@
 //! The WBC expert acting through the policy's PD (the imitation labels executed as actions):
-//! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`.
+//! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
+//! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -21,9 +22,23 @@ fn main() -> anyhow::Result<()> {
         c.kd[k] *= kd_s;
     }
     let contract = wqm_policy::Contract::resolve(c, &robot).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let settings = if nominal { EnvSettings::nominal(Task::Reach) } else { EnvSettings::default() };
+    let mut settings = if nominal { EnvSettings::nominal(Task::Reach) } else { EnvSettings::default() };
+    // DIST_MAX, SPEED_MAX: the farthest target (m) and the fastest eps_ref speed (1/s) drawn.
+    if let Some(d) = std::env::var("DIST_MAX").ok().and_then(|s| s.parse().ok()) {
+        settings.target_distance_m[1] = d;
+    }
+    if let Some(v) = std::env::var("SPEED_MAX").ok().and_then(|s| s.parse().ok()) {
+        settings.eps_speed[1] = v;
+    }
     let mut env = Env::new(&robot, contract.clone(), settings, 7).map_err(anyhow::Error::msg)?;
-    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), lookahead)?;
+    // REFERENCE=feedback: the trunk reference from the current state only (what a policy can
+    // imitate); EXPERT=hqp: the hierarchical QP.
+    let mut wbc = wqm_wbc::WbcSettings::default();
+    if std::env::var("REFERENCE").is_ok_and(|r| r == "feedback") {
+        wbc.drive.reference = wqm_wbc::TrunkReference::Feedback;
+    }
+    let kind = if std::env::var("EXPERT").is_ok_and(|e| e == "hqp") { ExpertKind::Hqp } else { ExpertKind::Wqp };
+    let mut expert = Expert::new(&robot, kind, wbc, lookahead)?;
     expert.reset(&env);
     let period = dec as f64 * 0.002;
     let mut a = vec![0.0f32; contract.joint_map.len()];

@@ -429,6 +429,27 @@ impl Env {
         EeCommand { world_from_target: self.target, eps_ref: self.schedule.at(t) }
     }
 
+    /// The trunk's tilt: the angle between its z axis and the world's (rad), at the current
+    /// step.
+    pub fn trunk_tilt_rad(&self) -> f64 {
+        // q = [x, y, z, qx, qy, qz, qw, ...]: the z row of R has z component 1 - 2 (qx^2 + qy^2).
+        let (qx, qy) = (self.q[3], self.q[4]);
+        let n2 = (self.q[3].powi(2) + self.q[4].powi(2) + self.q[5].powi(2) + self.q[6].powi(2)).max(1e-12);
+        (1.0 - 2.0 * (qx * qx + qy * qy) / n2).clamp(-1.0, 1.0).acos()
+    }
+
+    /// Ends the current episode as a failure (as a failure condition would, the curriculum
+    /// included) and starts the next one; for callers with a stricter failure test than the
+    /// seed's, such as the imitation phase's tilt limit.
+    pub fn abort_episode(&mut self) -> Result<EpisodeInfo, String> {
+        let mut info = std::mem::take(&mut self.info);
+        info.failed = true;
+        info.success = false;
+        self.level = self.level.saturating_sub(1);
+        self.reset()?;
+        Ok(info)
+    }
+
     /// Starts a new episode: terrain of the current level, robot in its stand pose, a new
     /// target and new randomised properties, all drawn from this environment's stream.
     pub fn reset(&mut self) -> Result<(), String> {

@@ -19,6 +19,9 @@
 //! joint's torque limit, squared and averaged (the PD torque error at the policy step as a
 //! fraction of the limit), so that no joint group dominates by its units.
 //! Episodes acted by the policy measure it (success, failure) on its own states.
+//! Two settings keep the aggregated data on states worth learning: `max_tilt_rad` ends an
+//! episode (as a failure) once the trunk tilts past a recoverable angle, long before the seed's
+//! failure conditions do, and `solved_labels_only` drops states where the expert fell back.
 
 use std::time::Instant;
 
@@ -75,6 +78,17 @@ pub struct ImitationSettings {
     pub lookahead: bool,
     /// Action standard deviation PPO starts from after the imitation phase (default 0.2).
     pub std_after: f64,
+    /// Trunk tilt (rad) beyond which an imitation episode is ended as a failure (default pi:
+    /// only the seed's failure conditions end it). States past a recoverable tilt teach the
+    /// policy nothing it can use and crowd the aggregated data.
+    pub max_tilt_rad: f64,
+    /// Keep only the states the expert solved (default false: a fallback's torques are a label
+    /// too).
+    pub solved_labels_only: bool,
+    /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
+    /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
+    /// observes (see `wqm_wbc::TrunkReference`).
+    pub expert_wbc: WbcSettings,
 }
 
 impl Default for ImitationSettings {
@@ -92,6 +106,9 @@ impl Default for ImitationSettings {
             expert: ExpertKind::Wqp,
             lookahead: true,
             std_after: 0.2,
+            max_tilt_rad: std::f64::consts::PI,
+            solved_labels_only: false,
+            expert_wbc: WbcSettings::default(),
         }
     }
 }
@@ -113,6 +130,10 @@ impl ImitationSettings {
         }
         if !(self.std_after > 0.0 && self.std_after.is_finite()) {
             return Err(format!("imitation.std_after = {}: expected a positive standard deviation", self.std_after));
+        }
+        self.expert_wbc.validate().map_err(|e| format!("imitation.expert_wbc: {e}"))?;
+        if !(self.max_tilt_rad > 0.0 && self.max_tilt_rad <= std::f64::consts::PI) {
+            return Err(format!("imitation.max_tilt_rad = {}: expected an angle in (0, pi] rad", self.max_tilt_rad));
         }
         Ok(())
     }
@@ -348,7 +369,7 @@ impl Imitation {
             bail!("imitation trains a plain actor on the observation: set network.latent_dim = 0 (the expert's full-state view takes the teacher's place)");
         }
         let experts = (0..trainer.envs().len())
-            .map(|_| Expert::new(robot, settings.expert, WbcSettings::default(), settings.lookahead))
+            .map(|_| Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead))
             .collect::<Result<Vec<_>>>()?;
         let mut rng = ChaCha8Rng::seed_from_u64(trainer.settings.seed);
         rng.set_stream(2_000_000);
@@ -380,7 +401,7 @@ impl Imitation {
             let normed = trainer.normalize_obs(&obs_raw, true);
             let mu = trainer.learner.actor_mean(&normed, &[], &[], n);
             let expert_acts = &self.expert_acts;
-            let results: Vec<Result<(Vec<f32>, Option<crate::env::EpisodeInfo>)>> = trainer
+            let results: Vec<Result<(Vec<f32>, bool, Option<crate::env::EpisodeInfo>)>> = trainer
                 .envs_mut()
                 .envs_mut()
                 .par_iter_mut()
@@ -388,19 +409,24 @@ impl Imitation {
                 .enumerate()
                 .map(|(i, (env, expert))| {
                     let mut label = vec![0.0f32; ad];
-                    expert.label(env, &contract, period, &mut label);
+                    let solved = expert.label(env, &contract, period, &mut label);
                     let action = if expert_acts[i] { &label[..] } else { &mu[i * ad..(i + 1) * ad] };
-                    let out = env.step(action).map_err(anyhow::Error::msg)?;
+                    let mut out = env.step(action).map_err(anyhow::Error::msg)?;
+                    if out.episode.is_none() && env.trunk_tilt_rad() > s.max_tilt_rad {
+                        out.episode = Some(env.abort_episode().map_err(anyhow::Error::msg)?);
+                    }
                     if out.episode.is_some() {
                         expert.reset(env);
                     }
-                    Ok((label, out.episode))
+                    Ok((label, solved, out.episode))
                 })
                 .collect();
-            new_obs.extend_from_slice(&obs_raw);
             for (i, r) in results.into_iter().enumerate() {
-                let (label, episode) = r?;
-                new_labels.extend_from_slice(&label);
+                let (label, solved, episode) = r?;
+                if solved || !s.solved_labels_only {
+                    new_obs.extend_from_slice(&obs_raw[i * od..(i + 1) * od]);
+                    new_labels.extend_from_slice(&label);
+                }
                 if let Some(e) = episode {
                     if self.expert_acts[i] { expert_eps.push(e) } else { policy_eps.push(e) }
                     self.expert_acts[i] = self.rng.random::<f64>() < beta;
@@ -409,6 +435,9 @@ impl Imitation {
         }
         let rollout_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
+        if new_obs.is_empty() {
+            bail!("imitation round {}: the expert solved none of the {} states (solved_labels_only)", self.round + 1, n * s.steps_per_env);
+        }
         // How well the policy predicted the expert on the new states, before learning them.
         let fresh = trainer.normalize_obs(&new_obs, false);
         let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);

@@ -142,3 +142,61 @@ fn an_extra_observation_term_is_appended_to_the_contract_and_observed() {
     let e = Trainer::new(&robot, twice).unwrap_err().to_string();
     assert!(e.contains("already in the observation"), "{e}");
 }
+
+#[test]
+fn the_tilt_limit_ends_imitation_episodes_as_failures() {
+    let robot = Robot::wqm().unwrap();
+    // The tilt agrees with the base orientation's rotation matrix, on a moving robot.
+    let mut t = Trainer::new(&robot, small(0)).unwrap();
+    let n = t.contract().joint_map.len();
+    let env = &mut t.envs_mut().envs_mut()[0];
+    let mut action = vec![0.3f32; n];
+    action[0] = -0.5;
+    let mut seen = 0.0f64;
+    for _ in 0..15 {
+        if env.step(&action).unwrap().episode.is_some() {
+            break;
+        }
+        let expected = env.with_measurement(|m, _| {
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(m.q[6], m.q[3], m.q[4], m.q[5]));
+            (q * nalgebra::Vector3::z()).z.clamp(-1.0, 1.0).acos()
+        });
+        let tilt = env.trunk_tilt_rad();
+        assert!((tilt - expected).abs() < 1e-9, "tilt {tilt} vs {expected}");
+        seen = seen.max(tilt);
+    }
+    assert!(seen > 1e-4, "the trunk tilted ({seen} rad)");
+    // An aborted episode is a failure, and the next one starts from the stand pose.
+    let info = env.abort_episode().unwrap();
+    assert!(info.failed && !info.success, "{info:?}");
+    assert!(env.trunk_tilt_rad() < 1e-6, "a fresh episode stands upright ({})", env.trunk_tilt_rad());
+
+    // A limit no state keeps: every episode ends after one step, as a failure.
+    let mut settings = small(1);
+    settings.imitation = ImitationSettings { max_tilt_rad: 1e-12, solved_labels_only: true, ..settings.imitation.clone() };
+    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    let row = im.round(&mut t).unwrap();
+    assert_eq!(row.policy_episodes + row.expert_episodes, 4 * 15, "{row:?}");
+    assert_eq!(row.expert_failure, 1.0, "{row:?}");
+    assert!(row.samples > 0 && row.samples <= 4 * 15, "{row:?}");
+    let bad = ImitationSettings { max_tilt_rad: 0.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("max_tilt_rad"));
+}
+
+#[test]
+fn the_experts_settings_come_from_the_training_toml() {
+    let text = "[imitation]\nrounds = 2\n[imitation.expert_wbc.drive]\nreference = \"feedback\"\n";
+    let s: TrainSettings = toml::from_str(text).unwrap();
+    assert_eq!(s.imitation.expert_wbc.drive.reference, wqm_wbc::TrunkReference::Feedback);
+    assert_eq!(s.imitation.expert_wbc.ee, wqm_wbc::WbcSettings::default().ee, "the rest keeps its defaults");
+    // The resolved settings write and read back the same.
+    let back: TrainSettings = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+    assert_eq!(back, s);
+    // A misspelled key inside the expert's table is refused by name.
+    let e = toml::from_str::<TrainSettings>("[imitation.expert_wbc.drive]\nrefrence = \"feedback\"\n").unwrap_err().to_string();
+    assert!(e.contains("refrence"), "{e}");
+    let bad = ImitationSettings { expert_wbc: wqm_wbc::WbcSettings { drive: wqm_wbc::DriveSettings { kp_xy: -1.0, ..Default::default() }, ..Default::default() }, ..ImitationSettings::default() };
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("imitation.expert_wbc") && e.contains("drive.kp_xy"), "{e}");
+}

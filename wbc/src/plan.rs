@@ -22,7 +22,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
 use wqm_models::{spatial::log3, EeCommand, PhaseVariable, SE3};
 
-use crate::settings::{DriveSettings, EeSettings};
+use crate::settings::{DriveSettings, EeSettings, TrunkReference};
 
 /// Yaw angle of a rotation (about world z).
 pub fn yaw_of(r: &Matrix3<f64>) -> f64 {
@@ -185,6 +185,23 @@ impl Planner {
         self.last_t_s = Some(t_s);
 
         let phase_d = self.phase.d(command.eps_ref);
+        if self.drive.reference == TrunkReference::Feedback {
+            let (trunk_xy, trunk_yaw) = self.feedback(&base_xy, base_yaw, &target.translation);
+            self.trunk_xy = trunk_xy;
+            self.trunk_yaw = trunk_yaw;
+            return References {
+                eps_ref: command.eps_ref,
+                phase_d,
+                ee_target: target,
+                ee_velocity: self.ee_velocity,
+                ee_acceleration: self.ee_acceleration,
+                trunk_xy,
+                trunk_velocity_xy: Vector2::zeros(),
+                trunk_yaw,
+                trunk_yaw_rate: 0.0,
+                ground_z: self.ground_z,
+            };
+        }
         let (goal_xy, goal_yaw) = self.scheduled(command.eps_ref);
         // Rate-limit the reference so that it never asks for more than the set speeds.
         let prev_xy = self.trunk_xy;
@@ -244,6 +261,23 @@ impl Planner {
             return hold;
         }
         Plan { start_xy: *base_xy, start_yaw: base_yaw, stance_xy, stance_yaw: base_yaw + turn, eps_0, drives: true }
+    }
+
+    /// The trunk reference of [`TrunkReference::Feedback`]: from the current base pose and the
+    /// target only. Within reach, the trunk itself; beyond, the stance of a plan made now,
+    /// projected on the heading (the wheels cannot move the trunk sideways) and clipped to
+    /// `max_error_m`, faded out while the turn toward the stance exceeds `max_yaw_error_rad`.
+    fn feedback(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &Vector3<f64>) -> (Vector2<f64>, f64) {
+        let plan = self.make_plan(base_xy, base_yaw, target, 0.0);
+        if !plan.drives {
+            return (*base_xy, base_yaw);
+        }
+        let turn = wrap_angle(plan.stance_yaw - base_yaw);
+        let heading = Vector2::new(base_yaw.cos(), base_yaw.sin());
+        let limit = self.drive.max_error_m;
+        let along = heading.dot(&(plan.stance_xy - base_xy)).clamp(-limit, limit);
+        let fade = (1.0 - turn.abs() / self.drive.max_yaw_error_rad.max(1e-9)).clamp(0.0, 1.0);
+        (base_xy + heading * (along * fade), base_yaw + turn)
     }
 
     /// The scheduled (not yet rate-limited) trunk pose for `eps_ref`.
@@ -372,5 +406,36 @@ mod tests {
     fn wrap_angle_returns_the_short_way_round() {
         assert!((wrap_angle(3.0 * std::f64::consts::PI / 2.0) + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((wrap_angle(-0.1) + 0.1).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_feedback_reference_depends_on_the_current_state_only() {
+        let drive = DriveSettings { reference: TrunkReference::Feedback, ..DriveSettings::default() };
+        let new = || Planner::new(drive.clone(), EeSettings::default(), PhaseVariable::from_arm_span(0.65));
+        let at = |x: f64, y: f64, yaw: f64| SE3::new(wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, yaw)), Vector3::new(x, y, 0.5));
+        // Within reach: the trunk itself, whatever the history (a planner that saw the robot
+        // elsewhere first gives the same reference).
+        let (mut fresh, mut seasoned) = (new(), new());
+        seasoned.update(0.0, &at(-0.4, 0.2, 0.3), &command(0.7, 0.1, 1.0), Some(0.0));
+        let a = fresh.update(1.0, &at(0.1, -0.05, 0.1), &command(0.7, 0.1, 1.0), Some(0.0));
+        let b = seasoned.update(1.0, &at(0.1, -0.05, 0.1), &command(0.7, 0.1, 1.0), Some(0.0));
+        assert_eq!(a, b);
+        assert_eq!(a.trunk_xy, Vector2::new(0.1, -0.05));
+        assert!((a.trunk_yaw - 0.1).abs() < 1e-12 && a.trunk_velocity_xy == Vector2::zeros() && a.trunk_yaw_rate == 0.0);
+        // Far ahead: drive along the heading by the error clip, no turn.
+        let r = new().update(0.0, &at(0.0, 0.0, 0.0), &command(3.0, 0.0, 6.0), Some(0.0));
+        assert!((r.trunk_xy - Vector2::new(drive.max_error_m, 0.0)).norm() < 1e-12, "{:?}", r.trunk_xy);
+        assert!(r.trunk_yaw.abs() < 1e-12);
+        // Far to the side: turn toward it first, no drive while the turn exceeds the yaw clip.
+        let r = new().update(0.0, &at(0.0, 0.0, 0.0), &command(0.0, 3.0, 6.0), Some(0.0));
+        assert_eq!(r.trunk_xy, Vector2::zeros());
+        assert!((r.trunk_yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "{}", r.trunk_yaw);
+        // Half the clip into the turn: half the drive.
+        let r = new().update(0.0, &at(0.0, 0.0, 0.25), &command(3.0, 0.0, 6.0), Some(0.0));
+        let heading = Vector2::new(0.25f64.cos(), 0.25f64.sin());
+        assert!((r.trunk_xy - heading * (0.5 * drive.max_error_m)).norm() < 1e-12, "{:?}", r.trunk_xy);
+        // Straight behind and far: reverse without turning.
+        let r = new().update(0.0, &at(0.0, 0.0, 0.0), &command(-3.0, 0.0, 6.0), Some(0.0));
+        assert!((r.trunk_xy - Vector2::new(-drive.max_error_m, 0.0)).norm() < 1e-12 && r.trunk_yaw.abs() < 1e-12, "{r:?}");
     }
 }

@@ -155,6 +155,25 @@ pub struct DriveSettings {
     pub max_error_m: f64,
     /// Yaw error clip, rad (default 0.5).
     pub max_yaw_error_rad: f64,
+    /// How the trunk reference is made (default `scheduled`).
+    pub reference: TrunkReference,
+}
+
+/// How the planner makes the trunk reference.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrunkReference {
+    /// The seed's schedule: a plan made when the target arrives, from the pose at that time to
+    /// the stance, followed as `eps_ref` falls (arriving at `D = 1/2`), rate-limited; a target
+    /// within reach holds the trunk where it stood when the target arrived.
+    #[default]
+    Scheduled,
+    /// A function of the current state and command only (no plan, no memory): within
+    /// `reach_m` the trunk reference is the trunk itself (the task only damps its motion);
+    /// beyond it, toward the stance chosen from the current pose, turning first (the drive
+    /// error fades out while the yaw error exceeds `max_yaw_error_rad`). This is what a learned
+    /// policy, which sees neither the plan nor where the episode started, can imitate.
+    Feedback,
 }
 
 impl Default for DriveSettings {
@@ -172,6 +191,7 @@ impl Default for DriveSettings {
             max_yaw_rate_rad_s: 0.8,
             max_error_m: 0.3,
             max_yaw_error_rad: 0.5,
+            reference: TrunkReference::Scheduled,
         }
     }
 }
