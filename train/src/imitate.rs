@@ -17,7 +17,8 @@
 //! expert's label; the aggregated data set trains the actor's mean. The loss is the error in
 //! what matters, the torque: action k's error times `Kp_k s_k` (wheels `Kd_k s_k`) over the
 //! joint's torque limit, squared and averaged (the PD torque error at the policy step as a
-//! fraction of the limit), so that no joint group dominates by its units.
+//! fraction of the limit), so that no joint group dominates by its units; `loss = "action"`
+//! weighs every action equally instead (the plain behaviour-cloning loss).
 //! Episodes acted by the policy measure it (success, failure) on its own states.
 //! Two settings keep the aggregated data on states worth learning: `max_tilt_rad` ends an
 //! episode (as a failure) once the trunk tilts past a recoverable angle, long before the seed's
@@ -46,6 +47,21 @@ pub enum ExpertKind {
     Wqp,
     /// The hierarchical QP.
     Hqp,
+}
+
+/// What the imitation loss measures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImitationLoss {
+    /// The PD torque error over each joint's torque limit (default): action k's error times
+    /// `Kp_k s_k` (wheels `Kd_k s_k`) over `tau_max,k`. Joints with small torques (the wrist)
+    /// and the wheels' velocity commands weigh little.
+    #[default]
+    Torque,
+    /// The action error itself (every action weighs 1: joint targets in units of their action
+    /// scale, wheel speeds in units of theirs), the plain behaviour-cloning loss. Kinematic
+    /// precision of the wrist and the wheels' speed count as much as the legs' targets.
+    Action,
 }
 
 /// The imitation phase (`[imitation]`; `rounds = 0`, the default, skips it).
@@ -85,6 +101,8 @@ pub struct ImitationSettings {
     /// Keep only the states the expert solved (default false: a fallback's torques are a label
     /// too).
     pub solved_labels_only: bool,
+    /// What the loss measures (`torque`, the default, or `action`).
+    pub loss: ImitationLoss,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -108,6 +126,7 @@ impl Default for ImitationSettings {
             std_after: 0.2,
             max_tilt_rad: std::f64::consts::PI,
             solved_labels_only: false,
+            loss: ImitationLoss::Torque,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -302,6 +321,14 @@ impl Expert {
     }
 }
 
+/// Per action (policy order): the weights of the imitation loss of kind `loss`.
+pub fn loss_weights(contract: &Contract, loss: ImitationLoss) -> Vec<f32> {
+    match loss {
+        ImitationLoss::Torque => torque_weights(contract),
+        ImitationLoss::Action => vec![1.0; contract.joint_map.len()],
+    }
+}
+
 /// Per action (policy order): the PD torque per unit of action over the joint's torque limit,
 /// `Kp s / tau_max` (wheels `Kd s / tau_max`).
 pub fn torque_weights(contract: &Contract) -> Vec<f32> {
@@ -441,7 +468,7 @@ impl Imitation {
         // How well the policy predicted the expert on the new states, before learning them.
         let fresh = trainer.normalize_obs(&new_obs, false);
         let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);
-        let weights = torque_weights(&contract);
+        let weights = loss_weights(&contract, s.loss);
         let fresh_loss = fresh_mu.iter().zip(&new_labels).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum::<f64>()
             / new_labels.len().max(1) as f64;
         self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);

@@ -186,8 +186,18 @@ fn the_tilt_limit_ends_imitation_episodes_as_failures() {
 
 #[test]
 fn the_experts_settings_come_from_the_training_toml() {
-    let text = "[imitation]\nrounds = 2\n[imitation.expert_wbc.drive]\nreference = \"feedback\"\n";
+    let text = "[imitation]\nrounds = 2\nloss = \"action\"\n[imitation.expert_wbc.drive]\nreference = \"feedback\"\n";
     let s: TrainSettings = toml::from_str(text).unwrap();
+    assert_eq!(s.imitation.loss, wqm_train::imitate::ImitationLoss::Action);
+    // The action loss weighs every action 1; the torque loss Kp s / tau_max (wheels Kd s).
+    let robot = Robot::wqm().unwrap();
+    let contract = wqm_train::actor_contract(&robot).unwrap();
+    let action = wqm_train::imitate::loss_weights(&contract, wqm_train::imitate::ImitationLoss::Action);
+    assert!(action.len() == contract.joint_map.len() && action.iter().all(|w| *w == 1.0));
+    let torque = wqm_train::imitate::loss_weights(&contract, wqm_train::imitate::ImitationLoss::Torque);
+    let wrist = contract.joint_map.len() - 1;
+    let expected = contract.config.kp[wrist] * contract.scale[wrist] / contract.torque_limits[wrist];
+    assert!((torque[wrist] as f64 - expected).abs() < 1e-6 * expected, "{} vs {expected}", torque[wrist]);
     assert_eq!(s.imitation.expert_wbc.drive.reference, wqm_wbc::TrunkReference::Feedback);
     assert_eq!(s.imitation.expert_wbc.ee, wqm_wbc::WbcSettings::default().ee, "the rest keeps its defaults");
     // The resolved settings write and read back the same.
