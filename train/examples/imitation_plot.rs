@@ -34,7 +34,9 @@ fn main() -> anyhow::Result<()> {
             rows.push(row);
         }
     }
-    wqm_train::cmd::imitation_svg(std::path::Path::new(out), &rows)?;
+    // LOSS=action: the loss axis of a run with `imitation.loss = "action"`.
+    let loss = if std::env::var("LOSS").is_ok_and(|l| l == "action") { wqm_train::imitate::ImitationLoss::Action } else { wqm_train::imitate::ImitationLoss::Torque };
+    wqm_train::cmd::imitation_svg(std::path::Path::new(out), &rows, loss)?;
     println!("{} rounds drawn into {out}", rows.len());
     Ok(())
 }

@@ -140,7 +140,7 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
                 write(&args.out.join("actor.onnx"), e.actor)?;
                 write(&args.out.join("deploy.toml"), e.deploy)?;
                 write(&args.out.join("checkpoint.json"), serde_json::to_string(&trainer.checkpoint()).context("checkpoint JSON")?)?;
-                imitation_svg(&args.out.join("imitation.svg"), &im.log)?;
+                imitation_svg(&args.out.join("imitation.svg"), &im.log, im.settings.loss)?;
             }
         }
         im.finish(&mut trainer)?;
@@ -166,7 +166,11 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
 
 /// Imitation curves: the policy's and the expert's success and failure rates, and the loss on
 /// fresh states and in training, per round.
-pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
+pub fn imitation_svg(path: &Path, log: &[ImitationRow], loss: crate::imitate::ImitationLoss) -> Result<()> {
+    let loss_title = match loss {
+        crate::imitate::ImitationLoss::Torque => "imitation loss (PD torque error / torque limit, squared)",
+        crate::imitate::ImitationLoss::Action => "imitation loss (action error, squared)",
+    };
     type Pick = fn(&ImitationRow) -> f64;
     let specs: Vec<(&str, Vec<(&str, Pick)>)> = vec![
         (
@@ -178,7 +182,7 @@ pub fn imitation_svg(path: &Path, log: &[ImitationRow]) -> Result<()> {
                 ("expert failure", |r| r.expert_failure),
             ],
         ),
-        ("imitation loss (PD torque error / torque limit, squared)", vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
+        (loss_title, vec![("on fresh states", |r| r.fresh_loss), ("training", |r| r.train_loss)]),
     ];
     panels_svg(path, 480, "round", log, |r| r.round as f64, &specs)
 }

@@ -341,6 +341,10 @@ pub fn torque_weights(contract: &Contract) -> Vec<f32> {
         .collect()
 }
 
+/// One environment's step of a round: the expert's label, whether it solved, the episode that
+/// ended (if one did).
+type Labelled = (Vec<f32>, bool, Option<crate::env::EpisodeInfo>);
+
 /// The aggregated data set: raw observations and labels.
 #[derive(Clone, Debug, Default)]
 struct DataSet {
@@ -428,7 +432,7 @@ impl Imitation {
             let normed = trainer.normalize_obs(&obs_raw, true);
             let mu = trainer.learner.actor_mean(&normed, &[], &[], n);
             let expert_acts = &self.expert_acts;
-            let results: Vec<Result<(Vec<f32>, bool, Option<crate::env::EpisodeInfo>)>> = trainer
+            let results: Vec<Result<Labelled>> = trainer
                 .envs_mut()
                 .envs_mut()
                 .par_iter_mut()
