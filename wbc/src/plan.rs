@@ -185,24 +185,31 @@ impl Planner {
         self.last_t_s = Some(t_s);
 
         let phase_d = self.phase.d(command.eps_ref);
-        if self.drive.reference == TrunkReference::Feedback {
-            let (trunk_xy, trunk_yaw) = self.feedback(&base_xy, base_yaw, &target.translation);
-            self.trunk_xy = trunk_xy;
-            self.trunk_yaw = trunk_yaw;
-            return References {
-                eps_ref: command.eps_ref,
-                phase_d,
-                ee_target: target,
-                ee_velocity: self.ee_velocity,
-                ee_acceleration: self.ee_acceleration,
-                trunk_xy,
-                trunk_velocity_xy: Vector2::zeros(),
-                trunk_yaw,
-                trunk_yaw_rate: 0.0,
-                ground_z: self.ground_z,
-            };
+        let (trunk_xy, trunk_velocity_xy, trunk_yaw, trunk_yaw_rate) = match self.drive.reference {
+            TrunkReference::Feedback => {
+                let (xy, yaw) = self.feedback(&base_xy, base_yaw, &target.translation);
+                (xy, Vector2::zeros(), yaw, 0.0)
+            }
+            TrunkReference::Scheduled => self.scheduled_trunk(dt, &base_xy, base_yaw, command.eps_ref),
+        };
+        References {
+            eps_ref: command.eps_ref,
+            phase_d,
+            ee_target: target,
+            ee_velocity: self.ee_velocity,
+            ee_acceleration: self.ee_acceleration,
+            trunk_xy,
+            trunk_velocity_xy,
+            trunk_yaw,
+            trunk_yaw_rate,
+            ground_z: self.ground_z,
         }
-        let (goal_xy, goal_yaw) = self.scheduled(command.eps_ref);
+    }
+
+    /// The trunk reference of [`TrunkReference::Scheduled`] after `dt`: position, velocity, yaw
+    /// (unwrapped next to the current yaw) and yaw rate.
+    fn scheduled_trunk(&mut self, dt: f64, base_xy: &Vector2<f64>, base_yaw: f64, eps_ref: f64) -> (Vector2<f64>, Vector2<f64>, f64, f64) {
+        let (goal_xy, goal_yaw) = self.scheduled(eps_ref);
         // Rate-limit the reference so that it never asks for more than the set speeds.
         let prev_xy = self.trunk_xy;
         let prev_yaw = self.trunk_yaw;
@@ -224,19 +231,8 @@ impl Planner {
             trunk_xy = base_xy + heading * heading.dot(&(self.trunk_xy - base_xy));
             trunk_velocity_xy = heading * heading.dot(&trunk_velocity_xy);
         }
-        References {
-            eps_ref: command.eps_ref,
-            phase_d,
-            ee_target: target,
-            ee_velocity: self.ee_velocity,
-            ee_acceleration: self.ee_acceleration,
-            trunk_xy,
-            trunk_velocity_xy,
-            // Unwrapped next to the current yaw, so that the PD error is the short way round.
-            trunk_yaw: base_yaw + wrap_angle(self.trunk_yaw - base_yaw),
-            trunk_yaw_rate,
-            ground_z: self.ground_z,
-        }
+        // Unwrapped next to the current yaw, so that the PD error is the short way round.
+        (trunk_xy, trunk_velocity_xy, base_yaw + wrap_angle(self.trunk_yaw - base_yaw), trunk_yaw_rate)
     }
 
     fn make_plan(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &Vector3<f64>, eps_0: f64) -> Plan {
