@@ -23,7 +23,7 @@ fn main() -> anyhow::Result<()> {
         steps_per_env: 16,
         iterations: 1,
         env,
-        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![32], latent_dim: 8, encoder_hidden: vec![16], estimator_hidden: vec![32], init_std: 1.0 },
+        network: NetworkSettings { actor_hidden: vec![64, 32], critic_hidden: vec![32], latent_dim: 8, encoder_hidden: vec![16], estimator_hidden: vec![32], init_std: 1.0, residual: false },
         ..TrainSettings::default()
     };
     let mut t = Trainer::new(&robot, settings)?;

@@ -14,7 +14,8 @@
 //! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). Each round,
 //! every environment runs episodes acted by the expert (through the same PD, with probability
 //! `beta`, drawn per episode) or by the current policy's mean action; every visited state gets the
-//! expert's label; the aggregated data set trains the actor's mean. The loss is the error in
+//! expert's label; the aggregated data set trains the actor's mean (with a residual head, the
+//! network is fitted to the label less the hold action, [`crate::residual`]). The loss is the error in
 //! what matters, the torque: action k's error times `Kp_k s_k` (wheels `Kd_k s_k`) over the
 //! joint's torque limit, squared and averaged (the PD torque error at the policy step as a
 //! fraction of the limit), so that no joint group dominates by its units; `loss = "action"`
@@ -36,6 +37,7 @@ use wqm_policy::Contract;
 use wqm_wbc::{Mode, WbcController, WbcSettings};
 
 use crate::env::Env;
+use crate::residual::add_hold;
 use crate::trainer::Trainer;
 
 /// Which whole-body controller is the expert.
@@ -345,7 +347,8 @@ pub fn torque_weights(contract: &Contract) -> Vec<f32> {
 /// ended (if one did).
 type Labelled = (Vec<f32>, bool, Option<crate::env::EpisodeInfo>);
 
-/// The aggregated data set: raw observations and labels.
+/// The aggregated data set: raw observations and the network's targets (the labels, less the
+/// hold action with a residual head).
 #[derive(Clone, Debug, Default)]
 struct DataSet {
     obs: Vec<f32>,
@@ -430,7 +433,9 @@ impl Imitation {
         for _ in 0..s.steps_per_env {
             let obs_raw: Vec<f32> = trainer.envs().envs().iter().flat_map(|e| e.observation().iter().copied()).collect();
             let normed = trainer.normalize_obs(&obs_raw, true);
-            let mu = trainer.learner.actor_mean(&normed, &[], &[], n);
+            let mut mu = trainer.learner.actor_mean(&normed, &[], &[], n);
+            let hold = trainer.hold_actions(&obs_raw, n);
+            add_hold(&mut mu, &hold);
             let expert_acts = &self.expert_acts;
             let results: Vec<Result<Labelled>> = trainer
                 .envs_mut()
@@ -456,7 +461,9 @@ impl Imitation {
                 let (label, solved, episode) = r?;
                 if solved || !s.solved_labels_only {
                     new_obs.extend_from_slice(&obs_raw[i * od..(i + 1) * od]);
-                    new_labels.extend_from_slice(&label);
+                    // With a residual head the network's target is the label less the hold.
+                    let held = hold.get(i * ad..(i + 1) * ad).unwrap_or(&[]);
+                    new_labels.extend(label.iter().enumerate().map(|(k, &l)| l - held.get(k).copied().unwrap_or(0.0)));
                 }
                 if let Some(e) = episode {
                     if self.expert_acts[i] { expert_eps.push(e) } else { policy_eps.push(e) }

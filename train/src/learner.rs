@@ -130,6 +130,10 @@ pub struct NetworkSettings {
     pub encoder_hidden: Vec<usize>,
     /// Hidden layers of the history estimator (default 128, 64).
     pub estimator_hidden: Vec<usize>,
+    /// Residual action head (default false): the actor's output is added to the action that
+    /// holds every joint at its position and every wheel at its speed, read from the raw
+    /// observation and exported into the graph (see [`crate::residual`]).
+    pub residual: bool,
 }
 
 impl Default for NetworkSettings {
@@ -141,6 +145,7 @@ impl Default for NetworkSettings {
             latent_dim: 32,
             encoder_hidden: vec![64],
             estimator_hidden: vec![128, 64],
+            residual: false,
         }
     }
 }
@@ -209,6 +214,9 @@ pub struct Rollout {
     pub history: Vec<f32>,
     /// Actions taken, `act_dim` per sample.
     pub actions: Vec<f32>,
+    /// Hold actions added to the actor's output (residual head), `act_dim` per sample; empty
+    /// without one.
+    pub hold: Vec<f32>,
     /// Log-probability of each action under the rollout policy.
     pub log_probs: Vec<f32>,
     /// Action means of the rollout policy.
@@ -389,7 +397,10 @@ impl Learner {
                     (Some(enc), Some(est)) => Some((est.forward(history.clone()) - enc.forward(privileged.clone()).detach()).powf_scalar(2.0).sum_dim(1).mean()),
                     _ => None,
                 };
-                let mu = self.model.mean(obs, privileged, history, self.student);
+                let mut mu = self.model.mean(obs, privileged, history, self.student);
+                if !rollout.hold.is_empty() {
+                    mu = mu + tensor2::<TrainBackend>(&gather(&rollout.hold, ad), b, ad, &d);
+                }
                 let log_std = self.model.log_std.val();
                 let std = log_std.clone().exp();
                 let z = (actions - mu.clone()) / std.clone().unsqueeze::<2>();

@@ -8,6 +8,8 @@
 //!   terrain curriculum;
 //! - [`imitate`]: the warm start by imitation of the whole-body QP controller (behaviour
 //!   cloning, then DAgger), its labels the exact inverse of the policy's PD;
+//! - [`residual`]: the residual action head (the network learns the correction to holding
+//!   every joint where it is);
 //! - [`ppo`]: PPO's arithmetic (GAE, normaliser, losses as values, KL, learning-rate schedule),
 //!   each checked against hand-computed cases.
 #![warn(missing_docs)]
@@ -19,6 +21,7 @@ pub mod imitate;
 pub mod learner;
 pub mod onnx;
 pub mod ppo;
+pub mod residual;
 pub mod trainer;
 
 pub use env::{Env, EnvSettings, StepOutcome, Task, VecEnv, PRIVILEGED_DIM};

@@ -1,5 +1,6 @@
 //! ONNX export of a trained actor: `obs -> (obs - mean) / (std + eps) -> Gemm -> Elu -> ... ->
-//! Gemm -> actions`, the normaliser baked into the graph (rsl_rl's exporter does the same), the
+//! Gemm -> actions` (with a residual head `+ MatMul(obs, hold)`), the normaliser baked into the
+//! graph (rsl_rl's exporter does the same), the
 //! deploy TOML in the model's metadata (`deploy_toml`), a dynamic batch dimension, opset 13.
 //! Encoded with tract-onnx's own protobuf types, so what we write is what tract reads.
 
@@ -27,6 +28,9 @@ pub struct MlpExport<'a> {
     /// A second input (name, features) concatenated after the normalised first one (the
     /// latent z of a student's actor).
     pub extra_input: Option<(&'a str, usize)>,
+    /// A fixed linear map of the raw first input added to the output (`[inputs x outputs]`
+    /// row-major: the residual head's hold action, `MatMul` and `Add` in the graph).
+    pub skip: Option<&'a [f32]>,
     /// Metadata entries (for example `deploy_toml`).
     pub metadata: &'a [(String, String)],
 }
@@ -102,11 +106,21 @@ pub fn export_mlp(e: &MlpExport<'_>) -> Result<Vec<u8>, String> {
         h = "actor_input".to_string();
     }
     let last = e.layers.len() - 1;
+    let outputs = e.layers[last].1;
+    if let Some(w) = e.skip {
+        if w.len() != inputs * outputs {
+            return Err(format!("the skip map has {} values, expected {inputs} x {outputs}", w.len()));
+        }
+        if let Some(x) = w.iter().find(|x| !x.is_finite()) {
+            return Err(format!("the skip map has a non-finite entry ({x})"));
+        }
+    }
+    let mlp_out = if e.skip.is_some() { "mlp_actions".to_string() } else { e.output.to_string() };
     for (k, (i, o, w, b)) in e.layers.iter().enumerate() {
         let (wn, bn) = (format!("layer{k}.weight"), format!("layer{k}.bias"));
         inits.push(initializer(&wn, &[*i, *o], w));
         inits.push(initializer(&bn, &[*o], b));
-        let out = if k == last { e.output.to_string() } else { format!("layer{k}.linear") };
+        let out = if k == last { mlp_out.clone() } else { format!("layer{k}.linear") };
         nodes.push(node("Gemm", &[&h, &wn, &bn], &out, vec![]));
         h = out;
         if k < last {
@@ -115,6 +129,11 @@ pub fn export_mlp(e: &MlpExport<'_>) -> Result<Vec<u8>, String> {
             nodes.push(node("Elu", &[&h], &act, vec![alpha]));
             h = act;
         }
+    }
+    if let Some(w) = e.skip {
+        inits.push(initializer("hold.weight", &[inputs, outputs], w));
+        nodes.push(node("MatMul", &[e.input, "hold.weight"], "hold_actions", vec![]));
+        nodes.push(node("Add", &[&mlp_out, "hold_actions"], e.output, vec![]));
     }
     let graph = GraphProto {
         name: "wqm_actor".to_string(),

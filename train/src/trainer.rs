@@ -20,6 +20,7 @@ use wqm_policy::Contract;
 use crate::env::{EnvSettings, EpisodeInfo, VecEnv, PRIVILEGED_DIM};
 use crate::learner::{ActorCritic, Dims, Learner, Mlp, NetworkSettings, Rollout, UpdateStats};
 use crate::onnx::{export_mlp, Layer, MlpExport};
+use crate::residual::{add_hold, HoldMap};
 use crate::ppo::{bootstrap_timeouts, gae, normalize_advantages, Normalizer, PpoSettings};
 
 /// Everything a training run depends on (TOML, unknown keys refused).
@@ -306,6 +307,8 @@ struct Inputs {
     critic: Vec<f32>,
     privileged: Vec<f32>,
     history: Vec<f32>,
+    /// The residual head's hold actions (empty without one).
+    hold: Vec<f32>,
 }
 
 /// The files of an exported policy.
@@ -325,6 +328,8 @@ pub struct Trainer {
     pub settings: TrainSettings,
     contract: Contract,
     envs: VecEnv,
+    /// The residual head's hold map (`network.residual`).
+    hold: Option<HoldMap>,
     /// Networks and optimiser.
     pub learner: Learner,
     /// Observation normaliser (exported into the actor graph).
@@ -393,6 +398,7 @@ impl Trainer {
             }
             contract = Contract::resolve(c, robot).map_err(|e| anyhow::anyhow!("{e}"))?;
         }
+        let hold = if settings.network.residual { Some(HoldMap::new(&contract).map_err(anyhow::Error::msg)?) } else { None };
         let envs = VecEnv::new(robot, &contract, &settings.env, settings.envs, settings.seed).map_err(anyhow::Error::msg).context("environment settings")?;
         let (od, ad) = (envs.obs_dim, envs.act_dim);
         let hd = contract.config.history_length * contract.history_frame_dim;
@@ -408,6 +414,7 @@ impl Trainer {
             log: Vec::new(),
             contract,
             envs,
+            hold,
             learner,
             settings,
         })
@@ -460,6 +467,12 @@ impl Trainer {
         &mut self.envs
     }
 
+    /// The residual head's hold actions of `n` raw observations (empty without a residual
+    /// head): what [`Trainer::act_mean`] adds to the network's output.
+    pub fn hold_actions(&self, raw: &[f32], n: usize) -> Vec<f32> {
+        self.hold.as_ref().map_or_else(Vec::new, |h| h.apply(raw, n))
+    }
+
     /// Raw observations (`k * obs_dim`) through the observation normaliser, its statistics
     /// first updated with them when `update`.
     pub fn normalize_obs(&mut self, raw: &[f32], update: bool) -> Vec<f32> {
@@ -482,6 +495,7 @@ impl Trainer {
         let mut raw = vec![0.0f32; n * od];
         let mut privileged = vec![0.0f32; n * PRIVILEGED_DIM];
         self.envs.observations(&mut raw, &mut privileged);
+        let hold = self.hold_actions(&raw, n);
         let mut history = Vec::new();
         if latent > 0 {
             let mut h64: Vec<f64> = self.envs.envs().iter().flat_map(|e| e.io().history().iter().map(|&x| x as f64)).collect();
@@ -511,7 +525,7 @@ impl Trainer {
         }
         let critic: Vec<f32> = critic64.iter().map(|&x| x as f32).collect();
         let privileged = if latent > 0 { (0..n).flat_map(|i| critic[i * cd + od..(i + 1) * cd].iter().copied()).collect() } else { Vec::new() };
-        Inputs { obs: obs64.iter().map(|&x| x as f32).collect(), critic, privileged, history }
+        Inputs { obs: obs64.iter().map(|&x| x as f32).collect(), critic, privileged, history, hold }
     }
 
     /// One iteration: rollout, advantages, update; returns its log row.
@@ -534,8 +548,9 @@ impl Trainer {
         let mut timeouts = Vec::with_capacity(n * steps);
         let mut episodes: Vec<EpisodeInfo> = Vec::new();
         for _ in 0..steps {
-            let Inputs { obs, critic: cobs, privileged, history } = self.inputs(true);
-            let (mu, values, std) = self.learner.act(&obs, &cobs, &privileged, &history, n);
+            let Inputs { obs, critic: cobs, privileged, history, hold } = self.inputs(true);
+            let (mut mu, values, std) = self.learner.act(&obs, &cobs, &privileged, &history, n);
+            add_hold(&mut mu, &hold);
             let mut actions = vec![0.0f32; n * ad];
             for (i, a) in actions.iter_mut().enumerate() {
                 *a = mu[i] + std[i % ad] * normal(&mut rng) as f32;
@@ -559,6 +574,7 @@ impl Trainer {
             ro.privileged.extend_from_slice(&privileged);
             ro.history.extend_from_slice(&history);
             ro.actions.extend_from_slice(&actions);
+            ro.hold.extend_from_slice(&hold);
             ro.mu.extend_from_slice(&mu);
             ro.values.extend_from_slice(&values);
             ro.std = std;
@@ -629,7 +645,8 @@ impl Trainer {
         let mut done: Vec<Option<EpisodeInfo>> = vec![None; n];
         while done.iter().any(|d| d.is_none()) {
             let x = self.inputs(false);
-            let mu = self.learner.actor_mean(&x.obs, &x.privileged, &x.history, n);
+            let mut mu = self.learner.actor_mean(&x.obs, &x.privileged, &x.history, n);
+            add_hold(&mut mu, &x.hold);
             let outcomes = self.envs.step(&mu).map_err(anyhow::Error::msg)?;
             for (d, o) in done.iter_mut().zip(outcomes) {
                 if d.is_none() {
@@ -652,8 +669,12 @@ impl Trainer {
         let Dims { obs: od, history: hd, latent, .. } = self.learner.dims;
         let student = std::mem::replace(&mut self.learner.student, latent > 0);
         let h = if latent > 0 { &x.history[i * hd..(i + 1) * hd] } else { &[][..] };
-        let mu = self.learner.actor_mean(&x.obs[i * od..(i + 1) * od], &[0.0; PRIVILEGED_DIM], h, 1);
+        let mut mu = self.learner.actor_mean(&x.obs[i * od..(i + 1) * od], &[0.0; PRIVILEGED_DIM], h, 1);
         self.learner.student = student;
+        let ad = self.learner.dims.act;
+        if !x.hold.is_empty() {
+            add_hold(&mut mu, &x.hold[i * ad..(i + 1) * ad]);
+        }
         mu
     }
 
@@ -703,12 +724,14 @@ pub fn export_actor(checkpoint: &Checkpoint, contract: &Contract) -> Result<Expo
     let (mean, scale) = scales(&checkpoint.obs_normalizer);
     let metadata = [("deploy_toml".to_string(), deploy.clone()), ("iteration".to_string(), checkpoint.iteration.to_string())];
     let latent = checkpoint.estimator.as_ref().and_then(|l| l.last()).map(|l| l.1);
+    let skip = if checkpoint.settings.network.residual { Some(HoldMap::new(contract).map_err(anyhow::Error::msg)?.dense()) } else { None };
     let actor = export_mlp(&MlpExport {
         input: &contract.config.tensors.obs,
         output: &contract.config.tensors.actions,
         layers: &checkpoint.actor,
         normalizer: Some((&mean, &scale)),
         extra_input: latent.map(|d| (LATENT_TENSOR, d)),
+        skip: skip.as_deref(),
         metadata: &metadata,
     })
     .map_err(anyhow::Error::msg)?;
@@ -717,7 +740,7 @@ pub fn export_actor(checkpoint: &Checkpoint, contract: &Contract) -> Result<Expo
             let (hm, hs) = scales(h);
             let input = contract.config.tensors.history.as_deref().unwrap_or("history");
             Some(
-                export_mlp(&MlpExport { input, output: LATENT_TENSOR, layers, normalizer: Some((&hm, &hs)), extra_input: None, metadata: &metadata[1..] })
+                export_mlp(&MlpExport { input, output: LATENT_TENSOR, layers, normalizer: Some((&hm, &hs)), extra_input: None, skip: None, metadata: &metadata[1..] })
                     .map_err(anyhow::Error::msg)?,
             )
         }
