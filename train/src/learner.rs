@@ -264,6 +264,11 @@ pub struct Learner {
     pub dims: Dims,
     /// The actor takes the estimator's z_hat (student phase) instead of the encoder's z.
     pub student: bool,
+    /// Only the critic (and the estimator) learn: the surrogate and entropy terms are left out
+    /// of the loss, so the actor and its standard deviation get no gradient (critic warm-up).
+    pub actor_frozen: bool,
+    /// Adam's learning rate while the actor is frozen.
+    pub critic_warmup_lr: f64,
 }
 
 impl std::fmt::Debug for Learner {
@@ -291,7 +296,7 @@ impl Learner {
     pub fn new(model: ActorCritic<TrainBackend>, ppo: PpoSettings, dims: Dims) -> Self {
         let optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(ppo.max_grad_norm as f32))).init();
         let lr = AdaptiveLr { lr: ppo.learning_rate, desired_kl: ppo.desired_kl };
-        Self { model, optim, lr, ppo, device: Default::default(), dims, student: false }
+        Self { model, optim, lr, ppo, device: Default::default(), dims, student: false, actor_frozen: false, critic_warmup_lr: 1e-3 }
     }
 
     /// Action means and values for a batch of `n` samples (no gradients), and the standard
@@ -418,7 +423,12 @@ impl Learner {
                     (v - ret).powf_scalar(2.0).mean()
                 };
                 let entropy = log_std.sum() + 0.5 * ad as f32 * (1.0 + LN_2PI);
-                let mut loss = surrogate.clone() + value_loss.clone().mul_scalar(self.ppo.value_loss_coef as f32) - entropy.clone().mul_scalar(self.ppo.entropy_coef as f32);
+                let value_term = value_loss.clone().mul_scalar(self.ppo.value_loss_coef as f32);
+                let mut loss = if self.actor_frozen {
+                    value_term
+                } else {
+                    surrogate.clone() + value_term - entropy.clone().mul_scalar(self.ppo.entropy_coef as f32)
+                };
                 if let Some(e) = estimator_loss {
                     stats.estimator += to_vec(e.clone().inner())[0] as f64;
                     loss = loss + e;
@@ -426,7 +436,8 @@ impl Learner {
 
                 // KL of the rollout policy to the current one on this minibatch (before the
                 // step), driving the learning rate as rsl_rl does.
-                if self.ppo.desired_kl > 0.0 {
+                // (Not while the actor is frozen: its KL is 0 and would only raise the rate.)
+                if self.ppo.desired_kl > 0.0 && !self.actor_frozen {
                     let mu_now = to_vec(mu.inner());
                     let std_now = to_vec(std.inner());
                     let as64 = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
@@ -441,7 +452,8 @@ impl Learner {
                 stats.entropy += to_vec(entropy.inner())[0] as f64;
                 count += 1;
                 let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-                self.model = self.optim.step(self.lr.lr, self.model.clone(), grads);
+                let lr = if self.actor_frozen { self.critic_warmup_lr } else { self.lr.lr };
+                self.model = self.optim.step(lr, self.model.clone(), grads);
             }
         }
         let c = count.max(1) as f64;

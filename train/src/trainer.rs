@@ -57,6 +57,12 @@ pub struct TrainSettings {
     /// estimator's z_hat instead of the privilege encoder's z (the seed's student phase,
     /// fine-tuned with PPO). Default: three quarters of `iterations`.
     pub student_from: Option<usize>,
+    /// PPO iterations at the start in which only the critic learns (default 0). After an
+    /// imitation warm start the critic knows nothing, so its advantages are noise that would
+    /// walk the cloned actor away; a few iterations of value learning first keep the actor.
+    pub critic_warmup: usize,
+    /// Adam's learning rate during the critic warm-up (default 1e-3, rsl_rl's PPO rate).
+    pub critic_warmup_lr: f64,
     /// The environments.
     pub env: EnvSettings,
     /// PPO.
@@ -81,6 +87,8 @@ impl Default for TrainSettings {
             checkpoint_every: 50,
             entropy_coef_final: 0.001,
             student_from: None,
+            critic_warmup: 0,
+            critic_warmup_lr: 1e-3,
             env: EnvSettings::default(),
             ppo: PpoSettings::default(),
             network: NetworkSettings::default(),
@@ -382,6 +390,9 @@ impl Trainer {
                 bail!("{name} = {x}: expected a positive factor on the robot's PD gains");
             }
         }
+        if !(settings.critic_warmup_lr > 0.0 && settings.critic_warmup_lr.is_finite()) {
+            bail!("critic_warmup_lr = {}: expected a positive learning rate", settings.critic_warmup_lr);
+        }
         if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty() {
             let mut c = contract.config.clone();
             for &name in &settings.observation_extra {
@@ -443,7 +454,16 @@ impl Trainer {
         if let Some(h) = checkpoint.history_normalizer {
             t.history_normalizer = h;
         }
-        t.learner.lr.lr = checkpoint.learning_rate;
+        // A checkpoint that has done no PPO yet (the end of an imitation phase) starts PPO from
+        // the settings it is resumed with: their learning rate and their `std_after`.
+        if checkpoint.iteration == 0 {
+            t.learner.lr.lr = t.settings.ppo.learning_rate;
+            if t.settings.imitation.rounds > 0 {
+                t.learner.set_std(t.settings.imitation.std_after);
+            }
+        } else {
+            t.learner.lr.lr = checkpoint.learning_rate;
+        }
         t.obs_normalizer = checkpoint.obs_normalizer;
         t.critic_normalizer = checkpoint.critic_normalizer;
         t.iteration = checkpoint.iteration;
@@ -536,6 +556,8 @@ impl Trainer {
         let mut rng = stream(s.seed, 1_000_000 + self.iteration as u64);
         let student_from = s.student_from.unwrap_or(s.iterations * 3 / 4);
         self.learner.student = self.learner.dims.latent > 0 && self.iteration >= student_from;
+        self.learner.actor_frozen = self.iteration < s.critic_warmup;
+        self.learner.critic_warmup_lr = s.critic_warmup_lr;
         // Entropy coefficient: linear from the initial value to the final one.
         let frac = if s.iterations > 1 { (self.iteration as f64 / (s.iterations - 1) as f64).min(1.0) } else { 1.0 };
         self.learner.ppo.entropy_coef = s.ppo.entropy_coef + frac * (s.entropy_coef_final - s.ppo.entropy_coef);

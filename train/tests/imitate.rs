@@ -210,3 +210,35 @@ fn the_experts_settings_come_from_the_training_toml() {
     let e = bad.validate().unwrap_err();
     assert!(e.contains("imitation.expert_wbc") && e.contains("drive.kp_xy"), "{e}");
 }
+
+#[test]
+fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
+    let robot = Robot::wqm().unwrap();
+    let mut settings = small(2);
+    settings.imitation.rounds = 1;
+    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    im.round(&mut t).unwrap();
+    im.finish(&mut t).unwrap();
+    let ck = t.checkpoint();
+    assert_eq!(ck.iteration, 0);
+    // No PPO yet: the resumed run takes its learning rate and std_after from the new settings.
+    let mut next = ck.clone();
+    next.settings.ppo.learning_rate = 3e-4;
+    next.settings.imitation.std_after = 0.05;
+    let r = Trainer::resume(&robot, next, None).unwrap();
+    assert_eq!(r.learner.lr.lr, 3e-4);
+    let std = r.learner.model.log_std.val().exp().into_data().to_vec::<f32>().unwrap();
+    assert!(std.iter().all(|s| (s - 0.05).abs() < 1e-6), "{std:?}");
+    assert_eq!(r.checkpoint().actor, ck.actor, "the cloned actor itself is kept");
+    // After PPO iterations the checkpoint's own (adapted) rate and std are kept.
+    let mut t = Trainer::resume(&robot, ck, Some(1)).unwrap();
+    t.iterate().unwrap();
+    let mut after = t.checkpoint();
+    let (lr, std) = (after.learning_rate, after.log_std.clone());
+    after.settings.ppo.learning_rate = 3e-4;
+    after.settings.imitation.std_after = 0.05;
+    let r = Trainer::resume(&robot, after, None).unwrap();
+    assert_eq!(r.learner.lr.lr, lr);
+    assert_eq!(r.checkpoint().log_std, std);
+}

@@ -280,3 +280,25 @@ fn a_successful_episode_promotes_the_terrain_level() {
     let e = run_episode(&mut env, &zero);
     assert!(!e.success && !e.failed && env.level() == 0, "{e:?}");
 }
+
+#[test]
+fn a_critic_warm_up_trains_the_critic_alone_then_ppo_moves_the_actor() {
+    let robot = Robot::wqm().unwrap();
+    let mut t = Trainer::new(&robot, TrainSettings { critic_warmup: 2, iterations: 3, ..small(Task::Reach, 6) }).unwrap();
+    let (actor0, std0, critic0) = { let c = t.checkpoint(); (c.actor, c.log_std, c.critic) };
+    let lr0 = t.learner.lr.lr;
+    for _ in 0..2 {
+        let row = t.iterate().unwrap();
+        assert!(row.value_loss.is_finite(), "{row:?}");
+    }
+    let c = t.checkpoint();
+    assert_eq!(c.actor, actor0, "the actor is untouched during the warm-up");
+    assert_eq!(c.log_std, std0);
+    assert_ne!(c.critic, critic0, "the critic learned");
+    assert_eq!(t.learner.lr.lr, lr0, "the KL schedule is left alone while the actor is frozen");
+    let row = t.iterate().unwrap();
+    assert!(row.kl > 0.0, "{row:?}");
+    assert_ne!(t.checkpoint().actor, actor0, "PPO moves the actor after the warm-up");
+    let e = Trainer::new(&robot, TrainSettings { critic_warmup_lr: 0.0, ..small(Task::Reach, 6) }).unwrap_err().to_string();
+    assert!(e.contains("critic_warmup_lr"), "{e}");
+}
