@@ -146,14 +146,15 @@ impl WbcController {
             l: settings.phase.l_arm_spans * robot.spec.arm_span_m,
         };
         let nj = model.joints().len();
+        let constants = TaskConstants::new(robot)?;
         Ok(Self {
             name: match mode {
                 Mode::Weighted => "wqp".to_string(),
                 Mode::Hierarchical => "hqp".to_string(),
             },
             robot: robot.clone(),
-            planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase),
-            constants: TaskConstants::new(robot)?,
+            planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base),
+            constants,
             tick: TickData::new(robot)?,
             task_rows,
             problem,

@@ -7,11 +7,19 @@
 //! planner picks a stance from which it can, and the trunk reference moves there as `eps_ref`
 //! falls: first the turn, then the drive, arriving when `D = 1/2`.
 //!
+//! Reach: a target is manipulated from where the robot stands when it is within `reach_m` and
+//! both its bearing and the heading its orientation asks for are within `reach_yaw_rad` of the
+//! trunk's heading. The heading a target asks for is the yaw that makes its orientation the
+//! stand pose's EE orientation in the trunk (a gripper pointing backward asks the trunk to face
+//! backward).
+//!
 //! Stance choice: the robot drives only along its heading (wheels roll; they do not steer),
 //! so the stance lies on the line to the target. Either it faces the target and stops
-//! `stance_distance_m` short of it, or it backs up past the target by `stance_distance_m`, so
-//! that the target ends up in front of the trunk either way; the option with the smaller turn
-//! wins. A target straight behind is therefore reached by reversing without turning.
+//! `stance_distance_m` short of it (or turns in place to face it when it is closer than that),
+//! or it backs up past the target by `stance_distance_m`, so that the target ends up in front
+//! of the trunk either way. The option whose final heading is nearer the heading the target's
+//! orientation asks for wins. A target straight behind that points forward is therefore reached
+//! by reversing without turning, and one that points backward by turning to face it.
 //!
 //! Turning: the wheels cannot steer, so yaw comes from skid steering. The rolling constraint is
 //! hard for every wheel in contact, so the QP itself never plans lateral slip: the yaw task
@@ -106,6 +114,7 @@ pub struct Planner {
     trunk_xy: Vector2<f64>,
     trunk_yaw: f64,
     ground_z: f64,
+    ee_nominal: Matrix3<f64>,
 }
 
 impl Planner {
@@ -123,7 +132,20 @@ impl Planner {
             trunk_xy: Vector2::zeros(),
             trunk_yaw: 0.0,
             ground_z: 0.0,
+            ee_nominal: Matrix3::identity(),
         }
+    }
+
+    /// Sets the EE orientation in the trunk frame at the stand pose (default identity): a
+    /// target asks for the trunk heading that makes its orientation this one in the trunk.
+    pub fn with_nominal_ee_rotation(mut self, base_from_ee: Matrix3<f64>) -> Self {
+        self.ee_nominal = base_from_ee;
+        self
+    }
+
+    /// The trunk yaw a target orientation asks for: that of `R_target R_nominal^T`.
+    pub fn heading_for(&self, world_from_target: &Matrix3<f64>) -> f64 {
+        yaw_of(&(world_from_target * self.ee_nominal.transpose()))
     }
 
     /// Forgets the plan and the filters.
@@ -140,9 +162,18 @@ impl Planner {
         self.plan.as_ref()
     }
 
-    /// Whether the arm can manipulate `target` from the base at `base_xy` without driving.
-    pub fn reachable_from(&self, base_xy: &Vector2<f64>, target: &Vector3<f64>) -> bool {
-        (target.xy() - base_xy).norm() <= self.drive.reach_m
+    /// Whether the arm can manipulate `target` from the base at `base_xy` with heading
+    /// `base_yaw` without driving or turning (see the module documentation).
+    pub fn reachable_from(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &SE3) -> bool {
+        let to_target = target.translation.xy() - base_xy;
+        let dist = to_target.norm();
+        if dist > self.drive.reach_m {
+            return false;
+        }
+        let limit = self.drive.reach_yaw_rad;
+        // Bearing: undefined right at the base origin (anything there is above the trunk).
+        let bearing_ok = dist < 1e-6 || wrap_angle(to_target.y.atan2(to_target.x) - base_yaw).abs() <= limit;
+        bearing_ok && wrap_angle(self.heading_for(&target.rotation) - base_yaw).abs() <= limit
     }
 
     /// References for time `t_s`, base placement `world_from_base`, the command, and the
@@ -161,7 +192,7 @@ impl Planner {
             .last_target
             .is_none_or(|last| (last.translation - target.translation).norm() > self.drive.replan_jump_m);
         if jumped || self.plan.is_none() {
-            self.plan = Some(self.make_plan(&base_xy, base_yaw, &target.translation, command.eps_ref));
+            self.plan = Some(self.make_plan(&base_xy, base_yaw, &target, command.eps_ref));
             self.trunk_xy = base_xy;
             self.trunk_yaw = base_yaw;
             self.ee_velocity = Vector6::zeros();
@@ -187,7 +218,7 @@ impl Planner {
         let phase_d = self.phase.d(command.eps_ref);
         let (trunk_xy, trunk_velocity_xy, trunk_yaw, trunk_yaw_rate) = match self.drive.reference {
             TrunkReference::Feedback => {
-                let (xy, yaw) = self.feedback(&base_xy, base_yaw, &target.translation);
+                let (xy, yaw) = self.feedback(&base_xy, base_yaw, &target);
                 (xy, Vector2::zeros(), yaw, 0.0)
             }
             TrunkReference::Scheduled => self.scheduled_trunk(dt, &base_xy, base_yaw, command.eps_ref),
@@ -235,27 +266,31 @@ impl Planner {
         (trunk_xy, trunk_velocity_xy, base_yaw + wrap_angle(self.trunk_yaw - base_yaw), trunk_yaw_rate)
     }
 
-    fn make_plan(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &Vector3<f64>, eps_0: f64) -> Plan {
+    fn make_plan(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &SE3, eps_0: f64) -> Plan {
         let hold = Plan { start_xy: *base_xy, start_yaw: base_yaw, stance_xy: *base_xy, stance_yaw: base_yaw, eps_0, drives: false };
-        if self.reachable_from(base_xy, target) {
+        if self.reachable_from(base_xy, base_yaw, target) {
             return hold;
         }
-        let to_target = target.xy() - base_xy;
+        let to_target = target.translation.xy() - base_xy;
         let dist = to_target.norm();
+        let asked = self.heading_for(&target.rotation);
+        if dist < 1e-6 {
+            // Above the trunk: turn in place to the heading the orientation asks for.
+            return Plan { stance_yaw: base_yaw + wrap_angle(asked - base_yaw), drives: true, ..hold };
+        }
         let u = to_target / dist;
         let facing = u.y.atan2(u.x);
         let turn_facing = wrap_angle(facing - base_yaw);
         let turn_backing = wrap_angle(facing + std::f64::consts::PI - base_yaw);
         let d = self.drive.stance_distance_m;
-        let (stance_xy, turn) = if turn_facing.abs() <= turn_backing.abs() {
-            (target.xy() - u * d, turn_facing)
+        // The final heading nearer the one the target's orientation asks for (ties: facing).
+        let faces = wrap_angle(facing - asked).abs() <= wrap_angle(facing + std::f64::consts::PI - asked).abs() + 1e-9;
+        let (stance_xy, turn) = if faces {
+            // Closer than the stance distance: turn in place to face it.
+            (if dist <= d { *base_xy } else { target.translation.xy() - u * d }, turn_facing)
         } else {
-            (target.xy() + u * d, turn_backing)
+            (target.translation.xy() + u * d, turn_backing)
         };
-        // Facing a target closer than the stance distance would back away from it: stand still.
-        if turn_facing.abs() <= turn_backing.abs() && dist <= d {
-            return hold;
-        }
         Plan { start_xy: *base_xy, start_yaw: base_yaw, stance_xy, stance_yaw: base_yaw + turn, eps_0, drives: true }
     }
 
@@ -263,7 +298,7 @@ impl Planner {
     /// target only. Within reach, the trunk itself; beyond, the stance of a plan made now,
     /// projected on the heading (the wheels cannot move the trunk sideways) and clipped to
     /// `max_error_m`, faded out while the turn toward the stance exceeds `max_yaw_error_rad`.
-    fn feedback(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &Vector3<f64>) -> (Vector2<f64>, f64) {
+    fn feedback(&self, base_xy: &Vector2<f64>, base_yaw: f64, target: &SE3) -> (Vector2<f64>, f64) {
         let plan = self.make_plan(base_xy, base_yaw, target, 0.0);
         if !plan.drives {
             return (*base_xy, base_yaw);
@@ -321,6 +356,42 @@ mod tests {
         let r = p.update(0.0, &SE3::identity(), &command(0.7, 0.1, 1.0), Some(0.0));
         assert!(!p.plan().unwrap().drives);
         assert_eq!(r.trunk_xy, Vector2::zeros());
+    }
+
+    fn rotated(x: f64, y: f64, yaw: f64, eps_ref: f64) -> EeCommand {
+        EeCommand { world_from_target: SE3::new(wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, yaw)), Vector3::new(x, y, 0.8)), eps_ref }
+    }
+
+    #[test]
+    fn a_near_target_behind_or_asking_for_another_heading_is_reached_by_turning_in_place() {
+        // 0.6 m away (within reach_m and the stance distance) at a bearing of 170 degrees,
+        // pointing away from the robot: the trunk turns in place to face it.
+        let bearing = 170f64.to_radians();
+        let mut p = planner();
+        p.update(0.0, &SE3::identity(), &rotated(0.6 * bearing.cos(), 0.6 * bearing.sin(), bearing, 3.0), Some(0.0));
+        let plan = *p.plan().unwrap();
+        assert!(plan.drives && plan.stance_xy == Vector2::zeros(), "{plan:?}");
+        assert!((plan.stance_yaw - bearing).abs() < 1e-9, "{plan:?}");
+        // In front, but its orientation asks for a heading 2 rad away: not reachable as it is.
+        let mut p = planner();
+        assert!(!p.reachable_from(&Vector2::zeros(), 0.0, &rotated(0.7, 0.0, 2.0, 1.0).world_from_target));
+        assert!(p.reachable_from(&Vector2::zeros(), 0.0, &rotated(0.7, 0.0, 1.0, 1.0).world_from_target));
+        p.update(0.0, &SE3::identity(), &rotated(0.7, 0.0, 2.0, 1.0), Some(0.0));
+        assert!(p.plan().unwrap().drives);
+        // The stand pose's EE orientation in the trunk defines the heading a target asks for.
+        let nominal = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, 0.5));
+        let p = planner().with_nominal_ee_rotation(nominal);
+        assert!((p.heading_for(&wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, 1.5))) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_far_target_behind_pointing_backward_is_faced_not_reversed_into() {
+        let mut p = planner();
+        p.update(0.0, &SE3::identity(), &rotated(-3.0, 0.0, std::f64::consts::PI, 6.0), Some(0.0));
+        let plan = *p.plan().unwrap();
+        assert!(plan.drives);
+        assert!((wrap_angle(plan.stance_yaw) - std::f64::consts::PI).abs() < 1e-9, "{plan:?}");
+        assert!((plan.stance_xy - Vector2::new(-2.25, 0.0)).norm() < 1e-12, "{plan:?}");
     }
 
     #[test]

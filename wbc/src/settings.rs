@@ -142,8 +142,13 @@ pub struct DriveSettings {
     /// (default 0.75: the target is then within the arm's workspace in front of the trunk).
     pub stance_distance_m: f64,
     /// A target whose horizontal distance from the base origin is at most this is manipulated
-    /// without driving, m (default 1.0).
+    /// without driving, m (default 1.0), if it is also within `reach_yaw_rad` (below).
     pub reach_m: f64,
+    /// ... and if both its bearing from the base and the trunk heading its orientation asks
+    /// for (the yaw that makes the target's orientation the stand pose's EE orientation in the
+    /// trunk) are within this of the current heading, rad (default 1.2). Otherwise the robot
+    /// turns, in place or on the way to a stance.
+    pub reach_yaw_rad: f64,
     /// A new plan starts when the target jumps by more than this between calls, m (default 0.25);
     /// smaller motions (a moving target) are tracked by the EE task alone.
     pub replan_jump_m: f64,
@@ -186,6 +191,7 @@ impl Default for DriveSettings {
             weight: 10.0,
             stance_distance_m: 0.75,
             reach_m: 1.0,
+            reach_yaw_rad: 1.2,
             replan_jump_m: 0.25,
             max_speed_mps: 0.8,
             max_yaw_rate_rad_s: 0.8,
@@ -485,7 +491,7 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value >= 0"));
             }
         }
-        let positive: [(&str, f64); 13] = [
+        let positive: [(&str, f64); 14] = [
             ("ee.max_error_m", self.ee.max_error_m),
             ("ee.max_error_rad", self.ee.max_error_rad),
             ("ee.feedforward_filter_s", self.ee.feedforward_filter_s),
@@ -494,6 +500,7 @@ impl WbcSettings {
             ("drive.max_yaw_rate_rad_s", self.drive.max_yaw_rate_rad_s),
             ("drive.max_error_m", self.drive.max_error_m),
             ("drive.max_yaw_error_rad", self.drive.max_yaw_error_rad),
+            ("drive.reach_yaw_rad", self.drive.reach_yaw_rad),
             ("contact.friction", self.contact.friction),
             ("limits.horizon_s", self.limits.horizon_s),
             ("limits.joint_acc_max_rad_s2", self.limits.joint_acc_max_rad_s2),

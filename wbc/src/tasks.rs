@@ -175,6 +175,8 @@ pub struct TaskConstants {
     pub wheel_nominal: Vec<Vector3<f64>>,
     /// Robot weight, N.
     pub weight_n: f64,
+    /// EE orientation in the base frame at the stand pose.
+    pub ee_in_base: nalgebra::Matrix3<f64>,
 }
 
 impl TaskConstants {
@@ -198,6 +200,7 @@ impl TaskConstants {
             posture: robot.ids.non_wheel.iter().map(|&j| stand[model.joints()[j].idx_q]).collect(),
             wheel_nominal,
             weight_n: model.total_mass() * model.gravity.norm(),
+            ee_in_base: base.rotation.transpose() * data.o_m_f[robot.ids.ee_frame].rotation,
         })
     }
 }
