@@ -95,11 +95,36 @@ fn dagger_fits_the_expert_and_a_fixed_seed_repeats_the_run() {
     assert_eq!(rows.last().unwrap().samples, 8 * 4 * 15);
     assert_eq!(rows[0].beta, 1.0);
     assert_eq!(rows[7].beta, 0.0);
-    // The first round's predictions are an untrained network's; by the last round the actor
-    // predicts the expert on states it has not seen (its own, under DAgger) far better.
-    let first = rows[0].fresh_loss;
-    let last = rows[5..].iter().map(|r| r.fresh_loss).sum::<f64>() / 3.0;
-    assert!(last < 0.6 * first, "fresh-state loss {first} -> {last} (mean of the last three rounds)");
+    // On states it has not seen (a held-out episode acted by the expert, from another seed),
+    // the trained actor predicts the expert far better than the same network untrained. (The
+    // per-round fresh-state loss is measured on 60 states of whatever phase the episodes are
+    // in and swings by a factor of 4 between rounds, too noisy to assert on.)
+    let settings = small(3);
+    let contract = t.contract().clone();
+    let mut env = Env::new(&robot, contract.clone(), settings.env.clone(), 99).unwrap();
+    let im = &settings.imitation;
+    let mut expert = Expert::new(&robot, im.expert, im.expert_wbc.clone(), im.lookahead).unwrap();
+    expert.reset(&env);
+    let (mut obs, mut labels) = (Vec::new(), Vec::new());
+    let mut label = vec![0.0f32; 22];
+    for _ in 0..60 {
+        expert.label(&env, &contract, 0.02, &mut label);
+        obs.extend_from_slice(env.observation());
+        labels.extend_from_slice(&label);
+        if env.step(&label).unwrap().episode.is_some() {
+            expert.reset(&env);
+        }
+    }
+    let weights = wqm_train::imitate::loss_weights(&contract, im.loss);
+    let held_out_loss = |t: &mut Trainer| {
+        let x = t.normalize_obs(&obs, false);
+        let mu = t.learner.actor_mean(&x, &[], &[], 60);
+        mu.iter().zip(&labels).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % 22]) as f64).map(|e| e * e).sum::<f64>() / labels.len() as f64
+    };
+    let mut t = t;
+    let trained = held_out_loss(&mut t);
+    let untrained = held_out_loss(&mut Trainer::new(&robot, settings.clone()).unwrap());
+    assert!(trained < 0.5 * untrained, "held-out loss: trained {trained}, untrained {untrained}");
     assert!(rows[7].train_loss < rows[0].train_loss, "{rows:?}");
     // PPO would start from the cloned actor with the configured std.
     let std = t.learner.model.log_std.val().exp().into_data().to_vec::<f32>().unwrap();
