@@ -41,6 +41,6 @@ pub use error::WbcError;
 pub use layout::Layout;
 pub use settings::{
     ConeKind, ContactSettings, DriveSettings, EeSettings, FallbackSettings, HqpSettings, JointTaskSettings, LimitSettings,
-    PhaseSettings, SolverSettings, TorqueSettings, TrunkReference, TrunkSettings, WbcSettings, WheelPlacementSettings, TASK_NAMES,
+    PhaseSettings, SolverSettings, StanceHeading, TorqueSettings, TrunkReference, TrunkSettings, WbcSettings, WheelPlacementSettings, TASK_NAMES,
 };
 pub use tasks::TaskKind;

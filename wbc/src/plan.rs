@@ -30,7 +30,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
 use wqm_models::{spatial::log3, EeCommand, PhaseVariable, SE3};
 
-use crate::settings::{DriveSettings, EeSettings, TrunkReference};
+use crate::settings::{DriveSettings, EeSettings, StanceHeading, TrunkReference};
 
 /// Yaw angle of a rotation (about world z).
 pub fn yaw_of(r: &Matrix3<f64>) -> f64 {
@@ -284,7 +284,10 @@ impl Planner {
         let turn_backing = wrap_angle(facing + std::f64::consts::PI - base_yaw);
         let d = self.drive.stance_distance_m;
         // The final heading nearer the one the target's orientation asks for (ties: facing).
-        let faces = wrap_angle(facing - asked).abs() <= wrap_angle(facing + std::f64::consts::PI - asked).abs() + 1e-9;
+        let faces = match self.drive.stance_heading {
+            StanceHeading::Target => wrap_angle(facing - asked).abs() <= wrap_angle(facing + std::f64::consts::PI - asked).abs() + 1e-9,
+            StanceHeading::ShorterTurn => turn_facing.abs() <= turn_backing.abs(),
+        };
         let (stance_xy, turn) = if faces {
             // Closer than the stance distance: turn in place to face it.
             (if dist <= d { *base_xy } else { target.translation.xy() - u * d }, turn_facing)
@@ -392,6 +395,12 @@ mod tests {
         assert!(plan.drives);
         assert!((wrap_angle(plan.stance_yaw) - std::f64::consts::PI).abs() < 1e-9, "{plan:?}");
         assert!((plan.stance_xy - Vector2::new(-2.25, 0.0)).norm() < 1e-12, "{plan:?}");
+        // The shorter-turn rule reverses past it instead, whatever its orientation.
+        let drive = DriveSettings { stance_heading: StanceHeading::ShorterTurn, ..DriveSettings::default() };
+        let mut p = Planner::new(drive, EeSettings::default(), PhaseVariable::from_arm_span(0.65));
+        p.update(0.0, &SE3::identity(), &rotated(-3.0, 0.0, std::f64::consts::PI, 6.0), Some(0.0));
+        let plan = *p.plan().unwrap();
+        assert!(plan.stance_yaw.abs() < 1e-12 && (plan.stance_xy - Vector2::new(-3.75, 0.0)).norm() < 1e-12, "{plan:?}");
     }
 
     #[test]

@@ -149,6 +149,9 @@ pub struct DriveSettings {
     /// trunk) are within this of the current heading, rad (default 1.2). Otherwise the robot
     /// turns, in place or on the way to a stance.
     pub reach_yaw_rad: f64,
+    /// How the stance's heading is chosen between facing the target and backing past it
+    /// (default `target`).
+    pub stance_heading: StanceHeading,
     /// A new plan starts when the target jumps by more than this between calls, m (default 0.25);
     /// smaller motions (a moving target) are tracked by the EE task alone.
     pub replan_jump_m: f64,
@@ -162,6 +165,20 @@ pub struct DriveSettings {
     pub max_yaw_error_rad: f64,
     /// How the trunk reference is made (default `scheduled`).
     pub reference: TrunkReference,
+}
+
+/// How the planner chooses between facing a target and backing past it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StanceHeading {
+    /// The final heading nearer the one the target's orientation asks for (a gripper pointing
+    /// backward is faced, not reversed into).
+    #[default]
+    Target,
+    /// The smaller turn from the current heading, whatever the target's orientation (the rule
+    /// before `target`; with `reach_yaw_rad = 3.1416` the planner is the one the bundled `rfm`
+    /// policy's expert used).
+    ShorterTurn,
 }
 
 /// How the planner makes the trunk reference.
@@ -192,6 +209,7 @@ impl Default for DriveSettings {
             stance_distance_m: 0.75,
             reach_m: 1.0,
             reach_yaw_rad: 1.2,
+            stance_heading: StanceHeading::Target,
             replan_jump_m: 0.25,
             max_speed_mps: 0.8,
             max_yaw_rate_rad_s: 0.8,
