@@ -267,3 +267,14 @@ fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
     assert_eq!(r.learner.lr.lr, lr);
     assert_eq!(r.checkpoint().log_std, std);
 }
+
+#[test]
+fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
+    let s: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/train.toml")).unwrap();
+    s.imitation.validate().unwrap();
+    let d = &s.imitation.expert_wbc.drive;
+    assert_eq!(d.reference, wqm_wbc::TrunkReference::Feedback);
+    assert_eq!(d.stance_heading, wqm_wbc::StanceHeading::ShorterTurn);
+    assert!(d.reach_yaw_rad >= std::f64::consts::PI, "reach by distance alone: {}", d.reach_yaw_rad);
+    assert_eq!((s.imitation.rounds, s.seed, s.envs), (100, 1, 32));
+}
