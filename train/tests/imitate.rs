@@ -1,26 +1,20 @@
 //! The imitation warm start: the expert's labels are the exact inverse of the policy's PD, the
 //! settings are checked by name, and DAgger fits the expert on its own and the policy's states.
 
+mod common;
+
 use wqm_models::{Measurement, Robot};
 use wqm_train::env::{EnvSettings, Task};
-use wqm_train::imitate::{Expert, ExpertKind, Imitation, ImitationSettings};
+use wqm_train::imitate::{Expert, Imitation, ImitationSettings};
 use wqm_train::learner::NetworkSettings;
 use wqm_train::{Env, TrainSettings, Trainer};
 
 #[test]
 fn a_label_through_the_policys_pd_gives_the_experts_torques() {
     let robot = Robot::wqm().unwrap();
-    let contract = wqm_train::actor_contract(&robot).unwrap();
-    let mut env = Env::new(&robot, contract.clone(), EnvSettings::nominal(Task::Reach), 5).unwrap();
-    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), false).unwrap();
-    expert.reset(&env);
+    let (contract, env, mut expert) = common::moving_env(&robot);
     let n = contract.joint_map.len();
     let mut label = vec![0.0f32; n];
-    // A few steps in, so that the joints move and the wheels turn.
-    for _ in 0..5 {
-        expert.label(&env, &contract, 0.02, &mut label);
-        env.step(&label).unwrap();
-    }
     assert!(expert.label(&env, &contract, 0.02, &mut label), "the expert solved");
     let tau_expert = expert.torques().to_vec();
     // The runner's own PD on the label, at the same state.

@@ -1,28 +1,21 @@
 //! The residual action head: the hold action holds every joint and wheel through the runner's
 //! own PD, and the exported graph (network plus hold) gives the trainer's actions in tract.
 
+mod common;
+
 use wqm_models::{Measurement, Robot};
 use wqm_policy::{Contract, Network, ObsKind};
 use wqm_train::env::{EnvSettings, Task};
-use wqm_train::imitate::{Expert, ExpertKind, Imitation, ImitationSettings};
+use wqm_train::imitate::{Imitation, ImitationSettings};
 use wqm_train::learner::NetworkSettings;
 use wqm_train::residual::HoldMap;
-use wqm_train::{Env, TrainSettings, Trainer};
+use wqm_train::{TrainSettings, Trainer};
 
 #[test]
 fn the_hold_action_through_the_policys_pd_is_pure_damping() {
     let robot = Robot::wqm().unwrap();
-    let contract = wqm_train::actor_contract(&robot).unwrap();
-    let mut env = Env::new(&robot, contract.clone(), EnvSettings::nominal(Task::Reach), 5).unwrap();
-    let mut expert = Expert::new(&robot, ExpertKind::Wqp, wqm_wbc::WbcSettings::default(), false).unwrap();
-    expert.reset(&env);
+    let (contract, env, _expert) = common::moving_env(&robot);
     let n = contract.joint_map.len();
-    let mut label = vec![0.0f32; n];
-    // A few expert steps, so that the joints are off their defaults and move.
-    for _ in 0..5 {
-        expert.label(&env, &contract, 0.02, &mut label);
-        env.step(&label).unwrap();
-    }
     let hold = HoldMap::new(&contract).unwrap();
     assert_eq!(hold.obs_dim, contract.obs_dim);
     let a = hold.apply(env.observation(), 1);
