@@ -57,13 +57,13 @@ impl HoldMap {
         let (pos_at, pos_scale) = pos.ok_or_else(|| missing("non_wheel_joint_pos"))?;
         let (vel_at, vel_scale) = vel.ok_or_else(|| missing("joint_vel"))?;
         let mut entries = Vec::with_capacity(n);
-        let mut leg = 0;
+        let mut non_wheel = 0;
         for k in 0..n {
             if contract.is_wheel[k] {
                 entries.push((vel_at + k, k, (1.0 / (vel_scale * contract.scale[k])) as f32));
             } else {
-                entries.push((pos_at + leg, k, (1.0 / (pos_scale * contract.scale[k])) as f32));
-                leg += 1;
+                entries.push((pos_at + non_wheel, k, (1.0 / (pos_scale * contract.scale[k])) as f32));
+                non_wheel += 1;
             }
         }
         Ok(Self { entries, obs_dim: offset, act_dim: n })
