@@ -4,9 +4,7 @@
 mod common;
 
 use wqm_models::{Measurement, Robot};
-use wqm_train::env::{EnvSettings, Task};
 use wqm_train::imitate::{Expert, Imitation, ImitationSettings};
-use wqm_train::learner::NetworkSettings;
 use wqm_train::{Env, TrainSettings, Trainer};
 
 #[test]
@@ -57,20 +55,7 @@ fn imitation_settings_are_checked_by_name_and_beta_decays_linearly() {
 }
 
 fn small(seed: u64) -> TrainSettings {
-    let mut env = EnvSettings::nominal(Task::Reach);
-    env.episode_s = 0.6;
-    TrainSettings {
-        seed,
-        envs: 4,
-        iterations: 0,
-        // The bundled policy's PD (softer damping, see models/policies/README.md).
-        kp_scale: 0.5,
-        kd_scale: 0.1,
-        env,
-        network: NetworkSettings { actor_hidden: vec![64, 64], critic_hidden: vec![32], latent_dim: 0, ..NetworkSettings::default() },
-        imitation: ImitationSettings { rounds: 8, steps_per_env: 15, beta_rounds: 4, updates_per_round: 100, minibatch: 128, ..ImitationSettings::default() },
-        ..TrainSettings::default()
-    }
+    common::small_imitation(seed)
 }
 
 #[test]

@@ -5,7 +5,6 @@ mod common;
 
 use wqm_models::{Measurement, Robot};
 use wqm_policy::{Contract, Network, ObsKind};
-use wqm_train::env::{EnvSettings, Task};
 use wqm_train::imitate::{Imitation, ImitationSettings};
 use wqm_train::learner::NetworkSettings;
 use wqm_train::residual::HoldMap;
@@ -72,21 +71,16 @@ fn a_hold_map_needs_unclipped_joint_terms_and_says_which() {
     assert!((plain.entries[wheel].2 - 0.1).abs() < 1e-7 && (plain.entries[0].2 - 4.0).abs() < 1e-6, "{:?}", plain.entries);
 }
 
+/// The small imitation run with a residual head, 6 rounds, then 2 PPO iterations of 8 steps.
 fn small(seed: u64) -> TrainSettings {
-    let mut env = EnvSettings::nominal(Task::Reach);
-    env.episode_s = 0.6;
+    let base = common::small_imitation(seed);
     TrainSettings {
-        seed,
-        envs: 4,
         iterations: 2,
         steps_per_env: 8,
-        kp_scale: 0.5,
-        kd_scale: 0.1,
         observation_extra: vec![ObsKind::BaseLinVel],
-        env,
-        network: NetworkSettings { actor_hidden: vec![64, 64], critic_hidden: vec![32], latent_dim: 0, residual: true, ..NetworkSettings::default() },
-        imitation: ImitationSettings { rounds: 6, steps_per_env: 15, beta_rounds: 3, updates_per_round: 100, minibatch: 128, ..ImitationSettings::default() },
-        ..TrainSettings::default()
+        network: NetworkSettings { residual: true, ..base.network.clone() },
+        imitation: ImitationSettings { rounds: 6, beta_rounds: 3, ..base.imitation.clone() },
+        ..base
     }
 }
 
