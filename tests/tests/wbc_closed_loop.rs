@@ -202,6 +202,23 @@ fn reach_aside(mode: Mode) {
     assert!(e_p < 0.05 && e_r < 0.1, "{mode:?}: error {e_p} m {e_r} rad at the end");
 }
 
+fn turn_around(mode: Mode) {
+    let start = start_ee();
+    // 3 m behind with the gripper pointing backward: the robot turns half a revolution.
+    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * start.rotation;
+    let target = SE3::new(back, start.translation + Vector3::new(-3.0, 0.0, 0.0));
+    let r = run(mode, 25.0, command_with_schedule(start, target, 0.5), None);
+    let (e_p, e_r) = mean_errors(&r, 24.0);
+    eprintln!("{mode:?} turn around: fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad", r.fallbacks, r.final_base - r.start_base);
+    // The hierarchy's lower levels stop short (`InsufficientProgress`) on a handful of ticks
+    // while the wheels slide (measured: 5 of 12 500); the fallback carries the robot through
+    // them. Allowed: 1 tick in 1 000.
+    assert!(r.failed.is_none(), "{mode:?}: {:?}", r.failed);
+    assert!(r.fallbacks * 1000 <= r.errors.len(), "{mode:?}: {} fallback ticks, first {:?}", r.fallbacks, r.first_fallback);
+    assert!(r.worst_torque_ratio <= 1.0 + 1e-12);
+    assert!(e_p < 0.05 && e_r < 0.1, "{mode:?}: error {e_p} m {e_r} rad at the end");
+}
+
 fn survive_push(mode: Mode) {
     let ee = start_ee();
     let push = Push { start_s: 1.0, duration_s: 0.2, force_n: [0.0, 50.0, 0.0], torque_nm: [0.0; 3] };
@@ -263,21 +280,24 @@ fn hqp_survives_a_50_n_push() {
     survive_push(Mode::Hierarchical);
 }
 
-// Known failure, kept visible for the next step. The robot turns by skid steering, but the
-// turn stalls at 1.14 of the planned 1.40 rad (the QP models the wheels without lateral slip,
-// so it under-asks the yaw torque), drives 2.3 m along the short heading, and as the EE task
-// takes over (D < 0.95) with the target off the heading, the EE task swings the trunk in yaw,
-// which the no-slip model cannot represent: the wheels spin up (2.8 times their velocity
-// limit) and the robot falls at t = 9.2 s. The same transition works when reversing without a
-// turn (the test above).
+// A target to the side asks for a quarter turn: the robot turns by skid steering (the wheels
+// slide, see wqm_wbc::skid), drives, and manipulates.
 #[test]
-#[ignore = "known failure: falls during the loco-to-mani transition after a 90 degree turn"]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);
 }
 
 #[test]
-#[ignore = "known failure: falls during the loco-to-mani transition after a 90 degree turn"]
 fn hqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Hierarchical);
+}
+
+#[test]
+fn wqp_turns_around_to_a_target_behind_pointing_backward() {
+    turn_around(Mode::Weighted);
+}
+
+#[test]
+fn hqp_turns_around_to_a_target_behind_pointing_backward() {
+    turn_around(Mode::Hierarchical);
 }

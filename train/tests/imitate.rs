@@ -255,5 +255,6 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
     assert_eq!(d.reference, wqm_wbc::TrunkReference::Feedback);
     assert_eq!(d.stance_heading, wqm_wbc::StanceHeading::ShorterTurn);
     assert!(d.reach_yaw_rad >= std::f64::consts::PI, "reach by distance alone: {}", d.reach_yaw_rad);
+    assert!(!s.imitation.expert_wbc.skid.enabled, "the expert trained without skid steering");
     assert_eq!((s.imitation.rounds, s.seed, s.envs), (100, 1, 32));
 }

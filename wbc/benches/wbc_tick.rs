@@ -35,7 +35,7 @@ fn benches(c: &mut Criterion) {
             false,
             Some(vec![
                 vec!["trunk_posture"],
-                vec!["ee_pose", "drive", "wheel_placement", "posture", "contact_force", "torque"],
+                vec!["ee_pose", "drive", "wheel_placement", "wheel_spin", "posture", "contact_force", "torque"],
                 vec!["arm_stow"],
             ]),
         ),

@@ -12,7 +12,8 @@ use crate::layout::Layout;
 use crate::plan::{Planner, References};
 use crate::qp::SolveFailure;
 use crate::settings::WbcSettings;
-use crate::tasks::{fill_task, torque_row, Structure, TaskConstants, TaskInput, TaskKind};
+use crate::skid::Skid;
+use crate::tasks::{fill_task, torque_row, Structure, TaskConstants, TaskInput, TaskKind, N_TASKS};
 
 /// Weighted (one QP) or hierarchical (strict priorities).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,6 +31,7 @@ pub enum SolverOutcome {
     Solved,
     /// At least one QP ended `AlmostSolved` (reduced accuracy), accepted by the settings.
     AlmostSolved,
+
     /// A QP failed; the torques are the fallback's.
     Failed,
     /// The tick did not reach the solver (bad input); the torques are the fallback's.
@@ -56,7 +58,10 @@ pub struct WbcStatus {
     /// `eps_ref` of the command.
     pub eps_ref: f64,
     /// Residual `||A x - b||` of each task (order of [`TaskKind::ALL`]).
-    pub residuals: [f64; 8],
+    pub residuals: [f64; N_TASKS],
+    /// The wheels slide this tick (skid steering).
+    pub skidding: bool,
+
     /// Why the torques are the fallback's, if they are.
     pub fallback: Option<String>,
 }
@@ -72,7 +77,8 @@ impl Default for WbcStatus {
             tick_time_s: 0.0,
             phase_d: 0.0,
             eps_ref: 0.0,
-            residuals: [0.0; 8],
+            residuals: [0.0; N_TASKS],
+            skidding: false,
             fallback: None,
         }
     }
@@ -115,6 +121,7 @@ pub struct WbcController {
     settings: WbcSettings,
     tick: TickData,
     planner: Planner,
+    skid: Skid,
     constants: TaskConstants,
     task_rows: TaskRows,
     problem: Problem,
@@ -155,6 +162,7 @@ impl WbcController {
             robot: robot.clone(),
             planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base),
             constants,
+            skid: Skid::new(robot.ids.wheel.len()),
             tick: TickData::new(robot)?,
             task_rows,
             problem,
@@ -202,6 +210,11 @@ impl WbcController {
     /// The stacked task rows of the last tick.
     pub fn task_rows(&self) -> &TaskRows {
         &self.task_rows
+    }
+
+    /// Skid steering of the last tick.
+    pub fn skid(&self) -> &Skid {
+        &self.skid
     }
 
     /// The planner (plan and references).
@@ -254,6 +267,8 @@ impl WbcController {
         let refs = self.references(m.t_s, command);
         self.status.phase_d = refs.phase_d;
         self.status.eps_ref = refs.eps_ref;
+        self.skid.update(&self.robot, &self.settings.skid, &self.tick, &refs, self.planner.plan());
+        self.status.skidding = self.skid.sliding;
 
         // Formulate: every task writes its rows.
         {
@@ -264,14 +279,15 @@ impl WbcController {
                 refs: &refs,
                 constants: &self.constants,
                 layout: &self.phys,
+                skid: &self.skid,
             };
             for kind in TaskKind::ALL {
                 let r0 = self.task_rows.range[kind as usize].start;
                 fill_task(kind, &inp, r0, &mut self.task_rows.a, &mut self.task_rows.b);
             }
         }
-        let mut weights = [0.0; 8];
-        let mut active = [true; 8];
+        let mut weights = [0.0; N_TASKS];
+        let mut active = [true; N_TASKS];
         for kind in TaskKind::ALL {
             let scale = kind.phase_scale(&refs, self.settings.hqp.activation_min);
             weights[kind as usize] = kind.weight(&self.settings) * scale;
@@ -308,14 +324,14 @@ impl WbcController {
         let n = self.phys.n();
         match &mut self.problem {
             Problem::Weighted(w) => {
-                let r = w.solve(&self.robot, settings, &self.tick, &self.task_rows, &weights);
+                let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
                 note(0, &r);
                 if failed.is_none() {
                     self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
                 }
             }
             Problem::Hierarchical(h) => {
-                let r = h.solve(&self.robot, settings, &self.tick, &self.task_rows, &weights, &active, &mut note);
+                let r = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
                 if let Err(e) = r {
                     failed.get_or_insert(format!("{e:?}"));
                 }
@@ -370,6 +386,7 @@ impl Controller for WbcController {
 
     fn reset(&mut self, m: &Measurement<'_>) {
         self.planner.reset();
+        self.skid.reset();
         self.fallback_ticks = 0;
         self.status = WbcStatus::default();
         self.last_good.fill(0.0);

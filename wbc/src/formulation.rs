@@ -6,6 +6,8 @@
 //! ```text
 //! zero:    M_b vdot - J_cb' f = -h_b                      floating-base equations of motion (6)
 //!          J_ci vdot = -Jdot_ci v - k v_ci                rolling without slip, wheel i in contact (3)
+//!          [f_ix, f_iy] = c_i f_iz, n' J_ci vdot = ...    sliding wheel i (skid steering: Coulomb
+//!                                                         friction c_i = -mu u/|u|, same 3 rows)
 //!          f_i = 0                                        wheel i out of contact (same 3 rows)
 //! nonneg:  |A_t x - A_t x*| <= eps_k                      (HQP) tasks of the levels above
 //!          -f_iz <= -f_min,  f_iz <= f_max                normal force bounds
@@ -26,7 +28,8 @@ use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::qp::{ConeRows, FixedQp, SolveFailure, SolveReport};
 use crate::settings::{ConeKind, WbcSettings};
-use crate::tasks::{task_columns, torque_row, Structure, TaskKind};
+use crate::skid::Skid;
+use crate::tasks::{task_columns, torque_row, Structure, TaskKind, N_TASKS};
 
 /// Row ranges of the physics constraints inside a problem.
 #[derive(Clone, Copy, Debug)]
@@ -110,6 +113,8 @@ pub fn physics_pattern(
                 }
             }
             set(rows.rolling + 3 * i + axis, layout.force(i).start + axis);
+            // A sliding wheel's tangential rows tie its tangential force to its normal force.
+            set(rows.rolling + 3 * i + axis, layout.force(i).start + 2);
         }
     }
     for (k, cols) in carried_cols.iter().enumerate() {
@@ -180,6 +185,7 @@ pub fn fill_physics(
     robot: &Robot,
     s: &WbcSettings,
     tick: &TickData,
+    skid: &Skid,
     layout: &Layout,
     rows: &PhysicsRows,
     slack_values: Option<&[f64]>,
@@ -195,29 +201,40 @@ pub fn fill_physics(
         let h = torque_row(tick, &phys, k, |c, v| a[(row, c)] = v);
         b[row] = -h;
     }
-    // Rolling, or zero force out of contact.
+    // Rolling, sliding (skid steering: Coulomb friction in the tangential rows, rolling in the
+    // normal one), or zero force out of contact.
     for (i, c) in tick.contacts.iter().enumerate() {
+        let slides = c.active && skid.slides[i];
+        let fz = layout.force(i).start + 2;
         for axis in 0..3 {
             let row = rows.rolling + 3 * i + axis;
+            let kinematic = c.active && !(slides && axis < 2);
             for col in phys.vdot() {
-                a[(row, col)] = if c.active { c.jacobian[(axis, col)] } else { 0.0 };
+                a[(row, col)] = if kinematic { c.jacobian[(axis, col)] } else { 0.0 };
             }
-            a[(row, layout.force(i).start + axis)] = if c.active { 0.0 } else { 1.0 };
-            b[row] = if c.active { -c.bias[axis] - s.contact.slip_velocity_gain * c.velocity[axis] } else { 0.0 };
+            if axis < 2 {
+                a[(row, fz)] = if slides { -skid.friction_per_normal[i][axis] } else { 0.0 };
+            }
+            a[(row, layout.force(i).start + axis)] = if kinematic { 0.0 } else { 1.0 };
+            b[row] = if kinematic { -c.bias[axis] - s.contact.slip_velocity_gain * c.velocity[axis] } else { 0.0 };
         }
     }
     // Normal force bounds, pyramids and cones.
-    let mu = s.contact.friction;
     for (i, c) in tick.contacts.iter().enumerate() {
         let f = layout.force(i).start;
         let fz = f + 2;
+        // A sliding wheel's force lies on the sliding-friction cone: widen its cone around it.
+        let sliding_mu = if c.active && skid.slides[i] { SLIDING_CONE_MARGIN * skid.friction_per_normal[i].norm() } else { 0.0 };
+        let mu = s.contact.friction.max(sliding_mu);
         a[(rows.force_bounds + 2 * i, fz)] = -1.0;
         b[rows.force_bounds + 2 * i] = if c.active { -s.contact.normal_force_min_n } else { 1.0 };
         a[(rows.force_bounds + 2 * i + 1, fz)] = 1.0;
         b[rows.force_bounds + 2 * i + 1] = s.contact.normal_force_max_n;
         match s.contact.cone {
             ConeKind::Pyramid => {
-                let mu_p = mu / std::f64::consts::SQRT_2;
+                let c_max = skid.friction_per_normal[i].x.abs().max(skid.friction_per_normal[i].y.abs());
+                let sliding_p = if sliding_mu > 0.0 { SLIDING_CONE_MARGIN * c_max } else { 0.0 };
+                let mu_p = (s.contact.friction / std::f64::consts::SQRT_2).max(sliding_p);
                 for k in 0..4 {
                     let row = rows.pyramid + 4 * i + k;
                     a[(row, f + k / 2)] = if k % 2 == 0 { 1.0 } else { -1.0 };
@@ -374,8 +391,9 @@ impl Wqp {
         robot: &Robot,
         s: &WbcSettings,
         tick: &TickData,
+        skid: &Skid,
         task_rows: &TaskRows,
-        weights: &[f64; 8],
+        weights: &[f64; N_TASKS],
     ) -> LevelResult {
         let qp = &mut self.qp;
         qp.p.fill(0.0);
@@ -394,7 +412,7 @@ impl Wqp {
             qp.p[(c, c)] += 2.0 * s.limits.slack_weight;
         }
         qp.a.fill(0.0);
-        fill_physics(robot, s, tick, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
+        fill_physics(robot, s, tick, skid, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
         qp.solve()
     }
 }
@@ -480,9 +498,10 @@ impl Hqp {
         robot: &Robot,
         s: &WbcSettings,
         tick: &TickData,
+        skid: &Skid,
         task_rows: &TaskRows,
-        weights: &[f64; 8],
-        active: &[bool; 8],
+        weights: &[f64; N_TASKS],
+        active: &[bool; N_TASKS],
         mut report: impl FnMut(usize, &LevelResult),
     ) -> Result<(), SolveFailure> {
         for (li, level) in self.levels.iter_mut().enumerate() {
@@ -526,7 +545,7 @@ impl Hqp {
             }
             qp.a.fill(0.0);
             if li == 0 {
-                fill_physics(robot, s, tick, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
+                fill_physics(robot, s, tick, skid, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
                 let r = qp.solve();
                 report(0, &r);
                 let rep = r?;
@@ -540,7 +559,7 @@ impl Hqp {
                 }
                 continue;
             }
-            fill_physics(robot, s, tick, &level.layout, &level.rows, Some(&self.slack), &mut qp.a, &mut qp.b);
+            fill_physics(robot, s, tick, skid, &level.layout, &level.rows, Some(&self.slack), &mut qp.a, &mut qp.b);
             // The inequalities widen by one step per level, so that the optimum above, which
             // may sit on the boundary of its own widened set, is strictly inside this one.
             // (For a second-order cone only its first row, the bound `t`, widens.)
@@ -553,24 +572,34 @@ impl Hqp {
                 let row = counts.zero + counts.nonneg + 3 * k;
                 qp.b[row] += margin * (1.0 + qp.b[row].abs());
             }
-            // Carried rows: the band around the optimum so far (an inactive task gives 0 <= eps).
+            // Carried rows: the band around the optimum so far. A row of zeros (an inactive
+            // task, or the wheel speeds while the wheels roll) gives `0 <= 1`: a band of eps
+            // would pin its slack at 1e-4, which slows the interior-point method down to
+            // failures (measured: `InsufficientProgress` on the circle test).
             let n = level.layout.n();
             let mut row = level.rows.carried.0;
             for &kind in &level.carried {
                 let on = active[kind as usize];
                 for tr in task_rows.range[kind as usize].clone() {
                     let mut target = 0.0;
+                    let mut any = false;
                     if on {
                         for c in 0..n {
                             let v = task_rows.a[(tr, c)];
                             qp.a[(row, c)] = v;
                             qp.a[(row + 1, c)] = -v;
                             target += v * self.x_star[c];
+                            any |= v != 0.0;
                         }
                     }
-                    let eps = margin * (1.0 + target.abs());
-                    qp.b[row] = target + eps;
-                    qp.b[row + 1] = -target + eps;
+                    if any {
+                        let eps = margin * (1.0 + target.abs());
+                        qp.b[row] = target + eps;
+                        qp.b[row + 1] = -target + eps;
+                    } else {
+                        qp.b[row] = 1.0;
+                        qp.b[row + 1] = 1.0;
+                    }
                     row += 2;
                 }
             }
@@ -608,6 +637,10 @@ fn pad(cols: &[bool], n: usize) -> Vec<bool> {
     out.resize(n, false);
     out
 }
+
+/// A sliding wheel's cone (or pyramid) is this many times its sliding friction, so that the
+/// force it is pinned to lies strictly inside.
+const SLIDING_CONE_MARGIN: f64 = 1.25;
 
 /// Relative widening of the inequalities below the first level (see [`Hqp::solve`]).
 const CARRY_MARGIN: f64 = 1e-4;

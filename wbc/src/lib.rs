@@ -7,6 +7,8 @@
 //! minimize   sum_k w_k || A_k x - b_k ||^2 + w_s ||w||^2     x = [vdot, f_wheels], w = limit slacks
 //! s.t.       M vdot + h = S' tau + J_c' f                    (base rows; tau follows from the joint rows)
 //!            J_c vdot + Jdot_c v = -k v_c                    rolling without slip, wheels in contact
+//!                                                            (sliding while skid steering: Coulomb
+//!                                                            friction f_t = -mu f_z u/|u|, normal row kept)
 //!            ||(f_x, f_y)|| <= mu f_z,  f_min <= f_z <= f_max
 //!            |tau| <= tau_max,  joint position/velocity limits as acceleration bounds (+ w)
 //! ```
@@ -34,6 +36,7 @@ mod layout;
 pub mod plan;
 pub mod qp;
 mod settings;
+pub mod skid;
 pub mod tasks;
 
 pub use controller::{Mode, SolverOutcome, WbcController, WbcStatus};
@@ -41,6 +44,6 @@ pub use error::WbcError;
 pub use layout::Layout;
 pub use settings::{
     ConeKind, ContactSettings, DriveSettings, EeSettings, FallbackSettings, HqpSettings, JointTaskSettings, LimitSettings,
-    PhaseSettings, SolverSettings, StanceHeading, TorqueSettings, TrunkReference, TrunkSettings, WbcSettings, WheelPlacementSettings, TASK_NAMES,
+    PhaseSettings, SkidSettings, SolverSettings, StanceHeading, TorqueSettings, TrunkReference, TrunkSettings, WbcSettings, WheelPlacementSettings, TASK_NAMES,
 };
 pub use tasks::TaskKind;

@@ -21,11 +21,10 @@
 //! orientation asks for wins. A target straight behind that points forward is therefore reached
 //! by reversing without turning, and one that points backward by turning to face it.
 //!
-//! Turning: the wheels cannot steer, so yaw comes from skid steering. The rolling constraint is
-//! hard for every wheel in contact, so the QP itself never plans lateral slip: the yaw task
-//! asks for a rotation, and the QP produces it with differential wheel torques and leg motion;
-//! the physical wheels slip sideways as the ground allows. (See the crate note on what is
-//! measured about turning.)
+//! Turning: the wheels cannot steer, so yaw comes from skid steering ([`crate::skid`]): while
+//! the plan still has to turn, the contacts are modelled as sliding, with Coulomb friction
+//! against the measured slip, and the wheels spin against each other; rolling returns for the
+//! drive.
 
 use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
 use wqm_models::{spatial::log3, EeCommand, PhaseVariable, SE3};

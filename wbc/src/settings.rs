@@ -26,6 +26,8 @@ pub struct WbcSettings {
     pub posture: JointTaskSettings,
     /// Wheel contacts: rolling constraint, friction cones, force bounds, force regularisation.
     pub contact: ContactSettings,
+    /// Skid steering: turning in place with sliding wheels.
+    pub skid: SkidSettings,
     /// Joint torque regularisation and limits.
     pub torque: TorqueSettings,
     /// Joint position and velocity limits as acceleration bounds.
@@ -50,6 +52,7 @@ impl Default for WbcSettings {
             wheel_placement: WheelPlacementSettings::default(),
             posture: JointTaskSettings { kp: 50.0, kd: 14.0, weight: 0.01 },
             contact: ContactSettings::default(),
+            skid: SkidSettings::default(),
             torque: TorqueSettings::default(),
             limits: LimitSettings::default(),
             phase: PhaseSettings::default(),
@@ -298,6 +301,75 @@ impl Default for ContactSettings {
     }
 }
 
+/// Skid steering. The wheels cannot steer and, rolling without slip, cannot turn the trunk
+/// in place (every wheel off the turning centre would have to move sideways). While a plan
+/// still has to turn by more than `enter_yaw_error_rad`, the contacts are modelled as
+/// sliding: each tangential force is Coulomb friction `-mu_slide f_z u/|u|` against the
+/// wheel's slip `u` (the velocity of its material point at the contact; where that is slower
+/// than `min_slip_speed_mps`, the slip the turn asks for), only the normal direction keeps its
+/// rolling row, and the wheels spin against each other, faster than a rigid turn would roll
+/// them (`overspeed_gain`): the trunk turns because the overspinning wheels tilt their friction
+/// toward their heading. The drive task is off while
+/// the contacts slide (the friction forces, not the QP, move the trunk); rolling returns once
+/// the remaining turn is below `exit_yaw_error_rad`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SkidSettings {
+    /// Turn by skid steering at all (default true; false keeps rolling contacts throughout, so
+    /// the trunk turns only as far as its legs twist).
+    pub enabled: bool,
+    /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
+    pub enter_yaw_error_rad: f64,
+    /// ... and ends when it falls below this, rad (default 0.08).
+    pub exit_yaw_error_rad: f64,
+    /// The wheels slide only in the locomotion phase, `D >= min_phase_d` (default 0.5, where
+    /// the plan arrives at its stance): in the manipulation phase the EE task turns the trunk
+    /// on rolling wheels and twisting legs.
+    pub min_phase_d: f64,
+    /// Sliding friction coefficient of the tyre on the ground (default 0.6, the tyre's value;
+    /// the cone of a sliding wheel widens to 1.25 times it so that the force is inside).
+    pub sliding_friction: f64,
+    /// Yaw-rate reference gain on the yaw error, 1/s (default 1.5); the reference also carries
+    /// the planner's yaw rate.
+    pub yaw_rate_gain: f64,
+    /// Largest yaw-rate reference, rad/s (default 0.6).
+    pub max_yaw_rate_rad_s: f64,
+    /// Rim overspeed per yaw-rate error, m/s per rad/s (default 0.5). Each wheel's speed
+    /// reference is the rim speed at which its Coulomb friction has no yaw moment at the
+    /// measured yaw rate (the slip normal to the wheel's lever about the trunk's centre), plus
+    /// this gain times `yaw_rate_ref - yaw_rate` along its heading: the friction of an
+    /// overspinning wheel tilts toward its heading and turns the trunk toward the reference.
+    pub overspeed_gain: f64,
+    /// Largest wheel speed reference, rad/s (default 12).
+    pub max_wheel_speed_rad_s: f64,
+    /// Wheel speed tracking gain, 1/s (default 20).
+    pub spin_gain: f64,
+    /// Weight of the wheel speed task in the weighted QP (default 1).
+    pub spin_weight: f64,
+    /// Below this slip speed the friction direction blends into the one the turn asks for,
+    /// m/s (default 0.05).
+    pub min_slip_speed_mps: f64,
+}
+
+impl Default for SkidSettings {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            enter_yaw_error_rad: 0.3,
+            exit_yaw_error_rad: 0.08,
+            min_phase_d: 0.5,
+            sliding_friction: 0.6,
+            yaw_rate_gain: 1.5,
+            max_yaw_rate_rad_s: 0.6,
+            overspeed_gain: 0.25,
+            max_wheel_speed_rad_s: 8.0,
+            spin_gain: 20.0,
+            spin_weight: 1.0,
+            min_slip_speed_mps: 0.05,
+        }
+    }
+}
+
 /// Joint torque settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -355,8 +427,8 @@ impl Default for PhaseSettings {
 }
 
 /// Task names understood in [`HqpSettings::levels`].
-pub const TASK_NAMES: [&str; 8] =
-    ["ee_pose", "trunk_posture", "drive", "arm_stow", "wheel_placement", "posture", "contact_force", "torque"];
+pub const TASK_NAMES: [&str; 9] =
+    ["ee_pose", "trunk_posture", "drive", "arm_stow", "wheel_placement", "posture", "contact_force", "torque", "wheel_spin"];
 
 /// Strict priorities of the hierarchical QP.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -366,11 +438,12 @@ pub struct HqpSettings {
     /// weights. The physics (equations of motion, rolling, friction cones, force and torque
     /// bounds, joint limits) binds every level; the first level also minimises the joint-limit
     /// slacks, which the levels below keep.
-    /// Default: `[["trunk_posture"], ["ee_pose", "drive", "wheel_placement"], ["arm_stow"],
+    /// Default: `[["trunk_posture"], ["ee_pose", "drive", "wheel_placement", "wheel_spin"], ["arm_stow"],
     /// ["posture", "contact_force", "torque"]]`: balance first; then the EE with the trunk and
     /// wheels weighted beside it (with the EE strictly above them the base is free to chase
     /// the EE whenever the arm meets a joint limit, measured as a 0.3 m sway on the circle);
-    /// then the stow posture; then regularisation.
+    /// then the stow posture; then regularisation. `wheel_spin` (the skid-steering wheel
+    /// speeds, rows of zeros while the wheels roll) sits with the drive task it replaces.
     pub levels: Vec<Vec<String>>,
     /// Phase offset `a` of the phase-scaled tasks (`ee_pose` by `1 - D`, `arm_stow` by `D`,
     /// each ramped as `(x - a) / (1 - a)` and floored at 0), in both controllers (default
@@ -385,7 +458,7 @@ impl Default for HqpSettings {
         Self {
             levels: vec![
                 level(&["trunk_posture"]),
-                level(&["ee_pose", "drive", "wheel_placement"]),
+                level(&["ee_pose", "drive", "wheel_placement", "wheel_spin"]),
                 level(&["arm_stow"]),
                 level(&["posture", "contact_force", "torque"]),
             ],
@@ -509,7 +582,7 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value >= 0"));
             }
         }
-        let positive: [(&str, f64); 14] = [
+        let positive: [(&str, f64); 23] = [
             ("ee.max_error_m", self.ee.max_error_m),
             ("ee.max_error_rad", self.ee.max_error_rad),
             ("ee.feedforward_filter_s", self.ee.feedforward_filter_s),
@@ -520,6 +593,15 @@ impl WbcSettings {
             ("drive.max_yaw_error_rad", self.drive.max_yaw_error_rad),
             ("drive.reach_yaw_rad", self.drive.reach_yaw_rad),
             ("contact.friction", self.contact.friction),
+            ("skid.enter_yaw_error_rad", self.skid.enter_yaw_error_rad),
+            ("skid.exit_yaw_error_rad", self.skid.exit_yaw_error_rad),
+            ("skid.sliding_friction", self.skid.sliding_friction),
+            ("skid.yaw_rate_gain", self.skid.yaw_rate_gain),
+            ("skid.max_yaw_rate_rad_s", self.skid.max_yaw_rate_rad_s),
+            ("skid.overspeed_gain", self.skid.overspeed_gain),
+            ("skid.max_wheel_speed_rad_s", self.skid.max_wheel_speed_rad_s),
+            ("skid.spin_gain", self.skid.spin_gain),
+            ("skid.min_slip_speed_mps", self.skid.min_slip_speed_mps),
             ("limits.horizon_s", self.limits.horizon_s),
             ("limits.joint_acc_max_rad_s2", self.limits.joint_acc_max_rad_s2),
             ("phase.mu_arm_spans", self.phase.mu_arm_spans),
@@ -529,6 +611,18 @@ impl WbcSettings {
             if !(value.is_finite() && value > 0.0) {
                 return Err(format!("{name} = {value}: expected a finite value > 0"));
             }
+        }
+        if self.skid.exit_yaw_error_rad >= self.skid.enter_yaw_error_rad {
+            return Err(format!(
+                "skid.exit_yaw_error_rad = {} must be below skid.enter_yaw_error_rad = {}",
+                self.skid.exit_yaw_error_rad, self.skid.enter_yaw_error_rad
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.skid.min_phase_d) {
+            return Err(format!("skid.min_phase_d = {}: expected a value in [0, 1]", self.skid.min_phase_d));
+        }
+        if !(self.skid.spin_weight.is_finite() && self.skid.spin_weight >= 0.0) {
+            return Err(format!("skid.spin_weight = {}: expected a finite value >= 0", self.skid.spin_weight));
         }
         if self.contact.normal_force_max_n <= self.contact.normal_force_min_n {
             return Err(format!(

@@ -9,6 +9,10 @@ use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::plan::{yaw_of, Planner, References};
 use crate::settings::WbcSettings;
+use crate::skid::Skid;
+
+/// Number of tasks.
+pub const N_TASKS: usize = 9;
 
 /// The tasks of the controllers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,11 +33,14 @@ pub enum TaskKind {
     ContactForce,
     /// Joint torques toward zero (regularisation).
     Torque,
+    /// Wheel speeds toward the skid-steering references while the contacts slide (rows of
+    /// zeros while they roll).
+    WheelSpin,
 }
 
 impl TaskKind {
     /// All tasks, in the order of [`crate::settings::TASK_NAMES`].
-    pub const ALL: [TaskKind; 8] = [
+    pub const ALL: [TaskKind; N_TASKS] = [
         TaskKind::EePose,
         TaskKind::TrunkPosture,
         TaskKind::Drive,
@@ -42,6 +49,7 @@ impl TaskKind {
         TaskKind::Posture,
         TaskKind::ContactForce,
         TaskKind::Torque,
+        TaskKind::WheelSpin,
     ];
 
     /// The name used in settings and status.
@@ -66,6 +74,7 @@ impl TaskKind {
             TaskKind::Posture => robot.ids.non_wheel.len(),
             TaskKind::ContactForce => 3 * nc,
             TaskKind::Torque => robot.model.joints().len(),
+            TaskKind::WheelSpin => nc,
         }
     }
 
@@ -80,6 +89,7 @@ impl TaskKind {
             TaskKind::Posture => s.posture.weight,
             TaskKind::ContactForce => s.contact.force_weight,
             TaskKind::Torque => s.torque.weight,
+            TaskKind::WheelSpin => s.skid.spin_weight,
         }
     }
 
@@ -233,6 +243,7 @@ pub fn task_columns(kind: TaskKind, robot: &Robot, st: &Structure, layout: &Layo
         TaskKind::Posture => robot.ids.non_wheel.iter().map(|&j| single(model.joints()[j].idx_v)).collect(),
         TaskKind::ContactForce => layout.forces().map(single).collect(),
         TaskKind::Torque => model.joints().iter().map(|j| st.torque_row_columns(layout, j.idx_v)).collect(),
+        TaskKind::WheelSpin => robot.ids.wheel.iter().map(|&j| single(model.joints()[j].idx_v)).collect(),
     }
 }
 
@@ -266,6 +277,8 @@ pub struct TaskInput<'a> {
     pub constants: &'a TaskConstants,
     /// The layout of the physical variables.
     pub layout: &'a Layout,
+    /// Skid steering this tick.
+    pub skid: &'a Skid,
 }
 
 fn set_frame_rows(a: &mut DMatrix<f64>, row0: usize, jac: &nalgebra::Matrix6xX<f64>, rows: &[usize]) {
@@ -314,6 +327,10 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
             for k in 0..2 {
                 b[row0 + 1 + k] = s.trunk.kp_rot * e_ang[k] - s.trunk.kd_rot * base.twist[3 + k] - base.bias[3 + k];
             }
+        }
+        TaskKind::Drive if inp.skid.sliding => {
+            // The sliding contacts' friction moves the trunk; the wheel speeds turn it.
+            b.rows_mut(row0, dim).fill(0.0);
         }
         TaskKind::Drive => {
             let base = &t.base;
@@ -373,6 +390,14 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
                 let row = row0 + k;
                 let h = torque_row(t, inp.layout, jt.idx_v, |c, v| a[(row, c)] = v);
                 b[row] = -h;
+            }
+        }
+        TaskKind::WheelSpin => {
+            for (i, &j) in inp.robot.ids.wheel.iter().enumerate() {
+                let jt = &model.joints()[j];
+                let slides = inp.skid.slides[i];
+                a[(row0 + i, jt.idx_v)] = if slides { 1.0 } else { 0.0 };
+                b[row0 + i] = if slides { s.skid.spin_gain * (inp.skid.wheel_speed_ref[i] - t.v[jt.idx_v]) } else { 0.0 };
             }
         }
     }

@@ -12,6 +12,7 @@ use wqm_models::{Controller, EeCommand, Measurement, PhaseVariable, Robot, SE3};
 use wqm_wbc::formulation::{add_objective, fill_physics, PhysicsRows, TaskRows, Wqp};
 use wqm_wbc::kinematics::TickData;
 use wqm_wbc::plan::Planner;
+use wqm_wbc::skid::Skid;
 use wqm_wbc::tasks::{fill_task, Structure, TaskConstants, TaskInput, TaskKind};
 use wqm_wbc::{Layout as QpLayout, Mode, WbcController, WbcSettings};
 
@@ -69,10 +70,18 @@ fn the_formulation_stages_allocate_nothing() {
     let mut p = nalgebra::DMatrix::zeros(with_slacks.n(), with_slacks.n());
     let mut qv = DVector::zeros(with_slacks.n());
     let contact = [true; 4];
+    let mut skid = Skid::new(4);
+    // Targets in front (rolling) and behind, pointing backward (a turn: the wheels slide).
+    let behind = EeCommand {
+        world_from_target: SE3::new(wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, 3.0)), Vector3::new(-3.0, 0.0, 0.8)),
+        eps_ref: 6.0,
+    };
     let mut run = |t: f64| {
         tick.update(&robot, &q, &v, &contact).unwrap();
+        let command = if t < 0.02 { command } else { behind };
         let refs = planner.update(t, &tick.base.world_from_frame, &command, Some(0.0));
-        let inp = TaskInput { robot: &robot, settings: &s, tick: &tick, refs: &refs, constants: &constants, layout: &phys };
+        skid.update(&robot, &s.skid, &tick, &refs, planner.plan());
+        let inp = TaskInput { robot: &robot, settings: &s, tick: &tick, refs: &refs, constants: &constants, layout: &phys, skid: &skid };
         for kind in TaskKind::ALL {
             let r0 = rows.range[kind as usize].start;
             fill_task(kind, &inp, r0, &mut rows.a, &mut rows.b);
@@ -81,14 +90,17 @@ fn the_formulation_stages_allocate_nothing() {
         for kind in TaskKind::ALL {
             add_objective(&rows, kind, 1.0, &mut p, &mut qv);
         }
-        fill_physics(&robot, &s, &tick, &with_slacks, &prow, None, &mut a, &mut b);
+        fill_physics(&robot, &s, &tick, &skid, &with_slacks, &prow, None, &mut a, &mut b);
+        skid.sliding
     };
     run(0.0);
     let before = allocations();
+    let mut slid = 0;
     for k in 1..20 {
-        run(0.002 * k as f64);
+        slid += run(0.002 * k as f64) as usize;
     }
     assert_eq!(allocations() - before, 0);
+    assert!(slid > 0, "the target behind never made the wheels slide");
 }
 
 #[test]
@@ -105,15 +117,16 @@ fn a_weighted_tick_allocates_only_inside_its_clarabel_solve() {
     tick.update(&robot, &q, &v, &contact).unwrap();
     let mut planner = Planner::new(s.drive.clone(), s.ee.clone(), PhaseVariable::from_arm_span(0.65));
     let refs = planner.update(0.0, &tick.base.world_from_frame, &command, Some(0.0));
-    let inp = TaskInput { robot: &robot, settings: &s, tick: &tick, refs: &refs, constants: &constants, layout: &phys };
+    let skid = Skid::new(4);
+    let inp = TaskInput { robot: &robot, settings: &s, tick: &tick, refs: &refs, constants: &constants, layout: &phys, skid: &skid };
     for kind in TaskKind::ALL {
         let r0 = rows.range[kind as usize].start;
         fill_task(kind, &inp, r0, &mut rows.a, &mut rows.b);
     }
     let mut wqp = Wqp::new(&robot, &s, &st, &rows);
-    let weights = [100.0, 20.0, 10.0, 1.0, 5.0, 0.01, 1e-3, 1e-3];
-    wqp.solve(&robot, &s, &tick, &rows, &weights).unwrap();
-    wqp.solve(&robot, &s, &tick, &rows, &weights).unwrap();
+    let weights = [100.0, 20.0, 10.0, 1.0, 5.0, 0.01, 1e-3, 1e-3, 1.0];
+    wqp.solve(&robot, &s, &tick, &skid, &rows, &weights).unwrap();
+    wqp.solve(&robot, &s, &tick, &skid, &rows, &weights).unwrap();
     let before = allocations();
     wqp.qp.solve().unwrap();
     let per_solve = allocations() - before;

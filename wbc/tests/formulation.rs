@@ -159,6 +159,106 @@ fn an_hqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_li
     check_physics(Mode::Hierarchical);
 }
 
+/// One tick with a target 3 m behind whose gripper points backward: the plan turns, so the
+/// wheels slide (skid steering).
+fn sliding_tick(mode: Mode) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut ctrl = WbcController::new(&robot, mode, WbcSettings::default()).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
+    let target = SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0));
+    let mut tau = vec![0.0; 22];
+    let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau);
+    assert_eq!(status, ControlStatus::Ok, "{:?}", ctrl.status());
+    assert!(ctrl.status().skidding, "a turn of half a revolution must slide the wheels");
+    (robot, ctrl, tau, q, v)
+}
+
+fn check_sliding_physics(mode: Mode) {
+    let s = WbcSettings::default();
+    let (robot, ctrl, tau, q, v) = sliding_tick(mode);
+    let layout = *ctrl.layout();
+    let x = ctrl.solution();
+    let vdot = x.rows(0, robot.model.nv()).into_owned();
+    let tick = ctrl.tick_data();
+    let skid = ctrl.skid();
+    let mut data = Data::new(&robot.model);
+    let id = rnea(&robot.model, &mut data, &q, &v, &vdot).unwrap().clone();
+    let mut generalized = DVector::zeros(robot.model.nv());
+    let mut spins = Vec::new();
+    for (i, c) in tick.contacts.iter().enumerate() {
+        let f = x.fixed_rows::<3>(layout.force(i).start).into_owned();
+        generalized += c.jacobian.transpose() * f;
+        // Coulomb friction of the sliding-friction coefficient, against the measured slip
+        // (the test state's slip is faster than the blending speed everywhere).
+        let slip = c.velocity.xy();
+        assert!(slip.norm() > s.skid.min_slip_speed_mps, "contact {i}: slip {slip}");
+        let expected = -s.skid.sliding_friction * f.z * slip.normalize();
+        assert!((f.xy() - expected).norm() < 1e-6 * f.z.max(1.0), "{mode:?}: contact {i}: {f} vs {expected}");
+        assert!((skid.friction_per_normal[i].norm() - s.skid.sliding_friction).abs() < 1e-12);
+        // (The levels below the first of the hierarchy keep the bounds widened by 1e-4 of
+        // their size per level.)
+        assert!(f.z >= s.contact.normal_force_min_n * (1.0 - 1e-3) - 1e-3, "{mode:?}: contact {i}: {f}");
+        // The normal direction still rolls; the tangential ones are free.
+        let a_c = &c.jacobian * &vdot + c.bias + s.contact.slip_velocity_gain * c.velocity;
+        assert!(a_c.z.abs() < 1e-6, "{mode:?}: contact {i} leaves the ground: {a_c}");
+        spins.push(skid.wheel_speed_ref[i]);
+    }
+    // A turn to the left or right: the two sides spin against each other.
+    let y: Vec<f64> = tick.contacts.iter().map(|c| c.point.y - tick.base.world_from_frame.translation.y).collect();
+    for i in 0..4 {
+        for j in 0..4 {
+            if y[i] * y[j] < 0.0 {
+                assert!(spins[i] * spins[j] < 0.0, "wheels {i} and {j} on opposite sides spin the same way: {spins:?}");
+            }
+        }
+    }
+    for (k, j) in robot.model.joints().iter().enumerate() {
+        generalized[j.idx_v] += tau[k];
+        let bound = s.torque.limit_fraction * j.limits.effort;
+        assert!(tau[k].abs() <= bound * (1.0 + 1e-3) + 1e-3, "{}: {}", j.name, tau[k]);
+    }
+    let residual = (&id - &generalized).amax();
+    assert!(residual < 1e-6, "{mode:?}: equations of motion violated by {residual}");
+}
+
+#[test]
+fn a_sliding_wqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_motion() {
+    check_sliding_physics(Mode::Weighted);
+}
+
+#[test]
+fn a_sliding_hqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_motion() {
+    check_sliding_physics(Mode::Hierarchical);
+}
+
+#[test]
+fn with_skid_steering_off_a_turn_keeps_rolling_contacts() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut s = WbcSettings::default();
+    s.skid.enabled = false;
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, s.clone()).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
+    let target = SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0));
+    let mut tau = vec![0.0; 22];
+    assert_eq!(ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau), ControlStatus::Ok);
+    assert!(!ctrl.status().skidding);
+    let vdot = ctrl.solution().rows(0, robot.model.nv()).into_owned();
+    for c in &ctrl.tick_data().contacts {
+        let a_c = &c.jacobian * &vdot + c.bias + s.contact.slip_velocity_gain * c.velocity;
+        assert!(a_c.norm() < 1e-6, "a rolling contact accelerates: {a_c}");
+    }
+}
+
 #[test]
 fn the_pyramid_option_keeps_forces_inside_the_inscribed_pyramid() {
     let mut s = WbcSettings::default();
