@@ -22,6 +22,10 @@ struct Run {
 }
 
 fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option<Push>) -> Run {
+    run_with(mode, settings(), seconds, target, push)
+}
+
+fn run_with(mode: Mode, settings: WbcSettings, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option<Push>) -> Run {
     let robot = Robot::wqm().unwrap();
     let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
     let q0 = robot.pose_q("stand").unwrap();
@@ -29,7 +33,7 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
     if let Some(p) = push {
         sim.add_push(p);
     }
-    let mut ctrl = WbcController::new(&robot, mode, settings()).unwrap();
+    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
     let (mut q, mut v) = sim.state();
     let mut tau = vec![0.0; robot.model.joints().len()];
     let mut out = Run { start_base: Vector3::new(q[0], q[1], q[2]), ..Run::default() };
@@ -99,6 +103,13 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
 fn settings() -> WbcSettings {
     let mut s = WbcSettings::default();
     s.solver.time_limit_s = 1.0;
+    s
+}
+
+/// [`settings`] with skid steering in both controllers (the hierarchy's default is without).
+fn skid_settings() -> WbcSettings {
+    let mut s = settings();
+    s.skid.hierarchical = true;
     s
 }
 
@@ -190,7 +201,7 @@ fn reach_behind(mode: Mode) {
 fn reach_aside(mode: Mode) {
     let start = start_ee();
     let target = SE3::new(start.rotation, start.translation + Vector3::new(0.0, 3.0, 0.0));
-    let r = run(mode, 25.0, command_with_schedule(start, target, 0.5), None);
+    let r = run_with(mode, skid_settings(), 25.0, command_with_schedule(start, target, 0.5), None);
     let (e_p, e_r) = mean_errors(&r, 24.0);
     eprintln!(
         "{mode:?} aside: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
@@ -207,7 +218,7 @@ fn turn_around(mode: Mode) {
     // 3 m behind with the gripper pointing backward: the robot turns half a revolution.
     let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * start.rotation;
     let target = SE3::new(back, start.translation + Vector3::new(-3.0, 0.0, 0.0));
-    let r = run(mode, 25.0, command_with_schedule(start, target, 0.5), None);
+    let r = run_with(mode, skid_settings(), 25.0, command_with_schedule(start, target, 0.5), None);
     let (e_p, e_r) = mean_errors(&r, 24.0);
     eprintln!("{mode:?} turn around: fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad", r.fallbacks, r.final_base - r.start_base);
     // The hierarchy's lower levels stop short (`InsufficientProgress`) on a handful of ticks
@@ -281,7 +292,8 @@ fn hqp_survives_a_50_n_push() {
 }
 
 // A target to the side asks for a quarter turn: the robot turns by skid steering (the wheels
-// slide, see wqm_wbc::skid), drives, and manipulates.
+// slide, see wqm_wbc::skid), drives, and manipulates. Both controllers with skid steering on
+// (the hierarchy's default is off; see `skid.hierarchical`).
 #[test]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);

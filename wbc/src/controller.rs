@@ -122,6 +122,9 @@ pub struct WbcController {
     tick: TickData,
     planner: Planner,
     skid: Skid,
+    /// Skid steering applies to this controller (`skid.enabled`, and for the hierarchy
+    /// `skid.hierarchical`).
+    skid_allowed: bool,
     constants: TaskConstants,
     task_rows: TaskRows,
     problem: Problem,
@@ -163,6 +166,7 @@ impl WbcController {
             planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base),
             constants,
             skid: Skid::new(robot.ids.wheel.len()),
+            skid_allowed: settings.skid.enabled && (mode == Mode::Weighted || settings.skid.hierarchical),
             tick: TickData::new(robot)?,
             task_rows,
             problem,
@@ -267,7 +271,9 @@ impl WbcController {
         let refs = self.references(m.t_s, command);
         self.status.phase_d = refs.phase_d;
         self.status.eps_ref = refs.eps_ref;
-        self.skid.update(&self.robot, &self.settings.skid, &self.tick, &refs, self.planner.plan());
+        if self.skid_allowed {
+            self.skid.update(&self.robot, &self.settings.skid, &self.tick, &refs, self.planner.plan());
+        }
         self.status.skidding = self.skid.sliding;
 
         // Formulate: every task writes its rows.

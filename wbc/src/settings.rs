@@ -309,15 +309,19 @@ impl Default for ContactSettings {
 /// than `min_slip_speed_mps`, the slip the turn asks for), only the normal direction keeps its
 /// rolling row, and the wheels spin against each other, faster than a rigid turn would roll
 /// them (`overspeed_gain`): the trunk turns because the overspinning wheels tilt their friction
-/// toward their heading. The drive task is off while
-/// the contacts slide (the friction forces, not the QP, move the trunk); rolling returns once
-/// the remaining turn is below `exit_yaw_error_rad`.
+/// toward their heading. The drive task is off while the contacts slide (the friction forces,
+/// not the QP, move the trunk); rolling returns once the remaining turn is below
+/// `exit_yaw_error_rad`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SkidSettings {
-    /// Turn by skid steering at all (default true; false keeps rolling contacts throughout, so
-    /// the trunk turns only as far as its legs twist).
+    /// Turn by skid steering in the weighted controller (default true; false keeps rolling
+    /// contacts throughout, so the trunk turns only as far as its legs twist).
     pub enabled: bool,
+    /// ... and in the hierarchical controller too (default false: on `random_around`, 200
+    /// trials, seed 0, the hierarchy with skid steering reached more targets, 86.9 % against
+    /// 76.0 %, but fell in 20 % of the trials, most in turns in place, against none without).
+    pub hierarchical: bool,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
     /// ... and ends when it falls below this, rad (default 0.08).
@@ -355,6 +359,7 @@ impl Default for SkidSettings {
     fn default() -> Self {
         Self {
             enabled: true,
+            hierarchical: false,
             enter_yaw_error_rad: 0.3,
             exit_yaw_error_rad: 0.08,
             min_phase_d: 0.5,

@@ -329,7 +329,9 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
             }
         }
         TaskKind::Drive if inp.skid.sliding => {
-            // The sliding contacts' friction moves the trunk; the wheel speeds turn it.
+            // The sliding contacts' friction moves and turns the trunk, with the wheel speeds.
+            // (Measured: keeping the yaw row as a damping toward the turn's yaw rate makes the
+            // quarter-turn and half-turn tests fall.)
             b.rows_mut(row0, dim).fill(0.0);
         }
         TaskKind::Drive => {
@@ -344,6 +346,7 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
             }
             let e_yaw = (r.trunk_yaw - yaw).clamp(-s.drive.max_yaw_error_rad, s.drive.max_yaw_error_rad);
             b[row0 + 2] = s.drive.kp_yaw * e_yaw + s.drive.kd_yaw * (r.trunk_yaw_rate - base.twist[5]) - base.bias[5];
+
         }
         TaskKind::ArmStow => {
             for (k, &j) in inp.robot.ids.arm.iter().enumerate() {

@@ -164,7 +164,9 @@ fn an_hqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_li
 fn sliding_tick(mode: Mode) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
-    let mut ctrl = WbcController::new(&robot, mode, WbcSettings::default()).unwrap();
+    let mut s = WbcSettings::default();
+    s.skid.hierarchical = true;
+    let mut ctrl = WbcController::new(&robot, mode, s).unwrap();
     let contact = [true; 4];
     let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
     ctrl.reset(&m);
@@ -179,7 +181,8 @@ fn sliding_tick(mode: Mode) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DV
 }
 
 fn check_sliding_physics(mode: Mode) {
-    let s = WbcSettings::default();
+    let mut s = WbcSettings::default();
+    s.skid.hierarchical = true;
     let (robot, ctrl, tau, q, v) = sliding_tick(mode);
     let layout = *ctrl.layout();
     let x = ctrl.solution();
@@ -234,6 +237,22 @@ fn a_sliding_wqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_mo
 #[test]
 fn a_sliding_hqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_motion() {
     check_sliding_physics(Mode::Hierarchical);
+}
+
+#[test]
+fn by_default_the_hierarchy_turns_on_rolling_contacts() {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut ctrl = WbcController::new(&robot, Mode::Hierarchical, WbcSettings::default()).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
+    let target = SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0));
+    let mut tau = vec![0.0; 22];
+    assert_eq!(ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau), ControlStatus::Ok);
+    assert!(!ctrl.status().skidding);
 }
 
 #[test]
