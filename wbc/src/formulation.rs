@@ -88,6 +88,7 @@ pub fn physics_pattern(
     rows: &PhysicsRows,
     cone: ConeKind,
     carried_cols: &[Vec<bool>],
+    sliding: bool,
 ) -> Vec<bool> {
     let n = layout.n();
     let m = rows.counts.m();
@@ -113,8 +114,11 @@ pub fn physics_pattern(
                 }
             }
             set(rows.rolling + 3 * i + axis, layout.force(i).start + axis);
-            // A sliding wheel's tangential rows tie its tangential force to its normal force.
-            set(rows.rolling + 3 * i + axis, layout.force(i).start + 2);
+            // A sliding wheel's tangential rows tie its tangential force to its normal force
+            // (only where the controller skid-steers: the entries cost solve time).
+            if sliding && axis < 2 {
+                set(rows.rolling + 3 * i + axis, layout.force(i).start + 2);
+            }
         }
     }
     for (k, cols) in carried_cols.iter().enumerate() {
@@ -374,8 +378,9 @@ impl Wqp {
         let nj = robot.model.joints().len();
         let layout = Layout::new(robot.model.nv(), robot.ids.wheel.len(), nj);
         let rows = PhysicsRows::new(&layout, robot, s.contact.cone, 0);
-        let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &[]);
-        let p_mask = objective_pattern(task_rows, &TaskKind::ALL, layout.n());
+        let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &[], s.skid.enabled);
+        let kinds: Vec<TaskKind> = TaskKind::ALL.into_iter().filter(|k| s.skid.enabled || *k != TaskKind::WheelSpin).collect();
+        let p_mask = objective_pattern(task_rows, &kinds, layout.n());
         let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
         Self { layout, rows, centre: DVector::zeros(layout.without_slacks().n()), qp }
     }
@@ -460,13 +465,16 @@ impl Hqp {
         let mut above: Vec<TaskKind> = Vec::new();
         for (li, names) in s.hqp.levels.iter().enumerate() {
             let layout = if li == 0 { with_slacks } else { phys };
-            let tasks: Vec<TaskKind> = names.iter().filter_map(|n| TaskKind::from_name(n)).collect();
+            // Without skid steering the wheel speed rows are always zero: leave them out.
+            let sliding = s.skid.enabled && s.skid.hierarchical;
+            let tasks: Vec<TaskKind> =
+                names.iter().filter_map(|n| TaskKind::from_name(n)).filter(|k| sliding || *k != TaskKind::WheelSpin).collect();
             let carried_cols: Vec<Vec<bool>> = above
                 .iter()
                 .flat_map(|k| task_rows.range[*k as usize].clone().map(|r| pad(&task_rows.cols[r], layout.n())))
                 .collect();
             let rows = PhysicsRows::new(&layout, robot, s.contact.cone, carried_cols.len());
-            let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &carried_cols);
+            let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &carried_cols, sliding);
             let p_mask = objective_pattern(task_rows, &tasks, layout.n());
             let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
             levels.push(Level { tasks: tasks.clone(), layout, rows, carried: above.clone(), qp });
