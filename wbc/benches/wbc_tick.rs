@@ -1,7 +1,8 @@
 //! One control tick of the whole-body controllers (model update, references, formulation,
 //! Clarabel solve(s), torque extraction) on the wqm with four wheel contacts, for the weighted
 //! and the hierarchical QP, updating the fixed-pattern Clarabel problems in place (default) or
-//! rebuilding them every tick. Run: `cargo bench -p wqm-wbc --bench wbc_tick`.
+//! rebuilding them every tick, and a weighted tick whose wheels slide (skid steering). Run:
+//! `cargo bench -p wqm-wbc --bench wbc_tick`.
 //!
 //! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
 //! that every tick solves a fresh problem.
@@ -21,13 +22,18 @@ fn benches(c: &mut Criterion) {
     wqm_models::update_frame_placements(&robot.model, &mut data);
     let ee = data.o_m_f[robot.ids.ee_frame];
     let command = EeCommand { world_from_target: SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, 0.02, -0.03)), eps_ref: 0.1 };
+    // 3 m behind with the gripper pointing backward: the plan turns, the wheels slide.
+    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
+    let behind = EeCommand { world_from_target: SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0)), eps_ref: 6.5 };
     let contact = [true; 4];
     let mut group = c.benchmark_group("wbc_tick");
-    for (name, mode, rebuild, levels) in [
-        ("wqp", Mode::Weighted, false, None),
-        ("hqp", Mode::Hierarchical, false, None),
-        ("wqp_rebuild", Mode::Weighted, true, None),
-        ("hqp_rebuild", Mode::Hierarchical, true, None),
+    for (name, mode, rebuild, levels, command) in [
+        ("wqp", Mode::Weighted, false, None, command),
+        ("hqp", Mode::Hierarchical, false, None, command),
+        ("wqp_rebuild", Mode::Weighted, true, None, command),
+        ("hqp_rebuild", Mode::Hierarchical, true, None, command),
+        // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
+        ("wqp_sliding", Mode::Weighted, false, None, behind),
         // Regularisation weighted inside the task level instead of a level of its own.
         (
             "hqp_two_task_levels",
@@ -38,6 +44,7 @@ fn benches(c: &mut Criterion) {
                 vec!["ee_pose", "drive", "wheel_placement", "wheel_spin", "posture", "contact_force", "torque"],
                 vec!["arm_stow"],
             ]),
+            command,
         ),
     ] {
         let mut s = WbcSettings::default();
@@ -63,6 +70,9 @@ fn benches(c: &mut Criterion) {
                 black_box(ctrl.control(&m, &command, &mut tau));
             })
         });
+        // The bench measures what its name says.
+        assert_eq!(ctrl.status().skidding, name == "wqp_sliding", "{name}: skidding {}", ctrl.status().skidding);
+        assert!(ctrl.status().fallback.is_none(), "{name}: {:?}", ctrl.status().fallback);
     }
     group.finish();
 }

@@ -340,7 +340,8 @@ pub struct SkidSettings {
     pub max_yaw_rate_rad_s: f64,
     /// Rim overspeed per yaw-rate error, m/s per rad/s (default 0.5). Each wheel's speed
     /// reference is the rim speed at which its Coulomb friction has no yaw moment at the
-    /// measured yaw rate (the slip normal to the wheel's lever about the trunk's centre), plus
+    /// wheels' measured turn rate (the slip along the wheel's lever about the wheels'
+    /// centroid), plus
     /// this gain times `yaw_rate_ref - yaw_rate` along its heading: the friction of an
     /// overspinning wheel tilts toward its heading and turns the trunk toward the reference.
     pub overspeed_gain: f64,

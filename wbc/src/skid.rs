@@ -18,7 +18,7 @@ use crate::kinematics::TickData;
 use crate::plan::{wrap_angle, yaw_of, Plan, References};
 use crate::settings::SkidSettings;
 
-/// Smallest lever of a wheel's heading about the trunk's centre used for its speed, m.
+/// Smallest lever of a wheel's heading about the wheels' centroid used for its speed, m.
 const MIN_LEVER_M: f64 = 0.05;
 
 /// The skid-steering state of one tick.
@@ -119,8 +119,8 @@ impl Skid {
             let along = per_rate.dot(&roll);
             let along = if along.abs() < MIN_LEVER_M { MIN_LEVER_M.copysign(along) } else { along };
             // Rim speed that leaves the wheel's friction without yaw moment at the current rate
-            // (slip along the lever arm's normal), plus an overspeed in the direction of the
-            // rate error.
+            // (its slip, and so its friction, along the lever arm), plus an overspeed in the
+            // direction of the rate error.
             let rim = per_rate.norm_squared() / along * rate_now + along.signum() * s.overspeed_gain * (self.yaw_rate_ref - rate_now);
             let w = (rim / radius).clamp(-s.max_wheel_speed_rad_s, s.max_wheel_speed_rad_s);
             self.wheel_speed_ref[i] = w;
