@@ -119,6 +119,23 @@ fn solved_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (Robot, WbcCo
     (robot, ctrl, tau, q, v)
 }
 
+/// Largest violation of the equations of motion by a tick's solution and torques, against
+/// RNEA: `rnea(q, v, vdot) = S' tau + sum J_c' f`.
+fn eom_residual(robot: &Robot, ctrl: &WbcController, tau: &[f64], q: &DVector<f64>, v: &DVector<f64>) -> f64 {
+    let x = ctrl.solution();
+    let vdot = x.rows(0, robot.model.nv()).into_owned();
+    let mut data = Data::new(&robot.model);
+    let id = rnea(&robot.model, &mut data, q, v, &vdot).unwrap().clone();
+    let mut generalized = DVector::zeros(robot.model.nv());
+    for (i, c) in ctrl.tick_data().contacts.iter().enumerate() {
+        generalized += c.jacobian.transpose() * x.fixed_rows::<3>(ctrl.layout().force(i).start);
+    }
+    for (k, j) in robot.model.joints().iter().enumerate() {
+        generalized[j.idx_v] += tau[k];
+    }
+    (&id - &generalized).amax()
+}
+
 fn check_physics(mode: Mode) {
     let settings = WbcSettings::default();
     let (robot, ctrl, tau, q, v) = solved_tick(mode, settings.clone(), 0.2);
@@ -126,13 +143,8 @@ fn check_physics(mode: Mode) {
     let x = ctrl.solution();
     let vdot = x.rows(0, robot.model.nv()).into_owned();
     let tick = ctrl.tick_data();
-    // Equations of motion against RNEA: rnea(q, v, vdot) = S' tau + sum J_c' f.
-    let mut data = Data::new(&robot.model);
-    let id = rnea(&robot.model, &mut data, &q, &v, &vdot).unwrap().clone();
-    let mut generalized = DVector::zeros(robot.model.nv());
     for (i, c) in tick.contacts.iter().enumerate() {
         let f = x.fixed_rows::<3>(layout.force(i).start).into_owned();
-        generalized += c.jacobian.transpose() * f;
         // Friction cone and normal-force bounds.
         let mu = settings.contact.friction;
         assert!(f.xy().norm() <= mu * f.z + 1e-6, "contact {i}: {f}");
@@ -142,10 +154,9 @@ fn check_physics(mode: Mode) {
         assert!(a_c.norm() < 1e-6, "{mode:?}: contact {i} accelerates: {a_c}");
     }
     for (k, j) in robot.model.joints().iter().enumerate() {
-        generalized[j.idx_v] += tau[k];
         assert!(tau[k].abs() <= settings.torque.limit_fraction * j.limits.effort + 1e-6, "{}: {}", j.name, tau[k]);
     }
-    let residual = (&id - &generalized).amax();
+    let residual = eom_residual(&robot, &ctrl, &tau, &q, &v);
     assert!(residual < 1e-6, "{mode:?}: equations of motion violated by {residual}");
 }
 
@@ -159,14 +170,12 @@ fn an_hqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_li
     check_physics(Mode::Hierarchical);
 }
 
-/// One tick with a target 3 m behind whose gripper points backward: the plan turns, so the
-/// wheels slide (skid steering).
-fn sliding_tick(mode: Mode) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+/// One tick with a target 3 m behind whose gripper points backward: the plan turns half a
+/// revolution (the wheels slide where the controller skid-steers).
+fn half_turn_tick(mode: Mode, settings: WbcSettings) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
-    let mut s = WbcSettings::default();
-    s.skid.hierarchical = true;
-    let mut ctrl = WbcController::new(&robot, mode, s).unwrap();
+    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
     let contact = [true; 4];
     let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
     ctrl.reset(&m);
@@ -176,26 +185,22 @@ fn sliding_tick(mode: Mode) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DV
     let mut tau = vec![0.0; 22];
     let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau);
     assert_eq!(status, ControlStatus::Ok, "{:?}", ctrl.status());
-    assert!(ctrl.status().skidding, "a turn of half a revolution must slide the wheels");
     (robot, ctrl, tau, q, v)
 }
 
 fn check_sliding_physics(mode: Mode) {
     let mut s = WbcSettings::default();
     s.skid.hierarchical = true;
-    let (robot, ctrl, tau, q, v) = sliding_tick(mode);
+    let (robot, ctrl, tau, q, v) = half_turn_tick(mode, s.clone());
+    assert!(ctrl.status().skidding, "{mode:?}: a turn of half a revolution must slide the wheels");
     let layout = *ctrl.layout();
     let x = ctrl.solution();
     let vdot = x.rows(0, robot.model.nv()).into_owned();
     let tick = ctrl.tick_data();
     let skid = ctrl.skid();
-    let mut data = Data::new(&robot.model);
-    let id = rnea(&robot.model, &mut data, &q, &v, &vdot).unwrap().clone();
-    let mut generalized = DVector::zeros(robot.model.nv());
     let mut spins = Vec::new();
     for (i, c) in tick.contacts.iter().enumerate() {
         let f = x.fixed_rows::<3>(layout.force(i).start).into_owned();
-        generalized += c.jacobian.transpose() * f;
         // Coulomb friction of the sliding-friction coefficient, against the measured slip
         // (the test state's slip is faster than the blending speed everywhere).
         let slip = c.velocity.xy();
@@ -221,11 +226,10 @@ fn check_sliding_physics(mode: Mode) {
         }
     }
     for (k, j) in robot.model.joints().iter().enumerate() {
-        generalized[j.idx_v] += tau[k];
         let bound = s.torque.limit_fraction * j.limits.effort;
         assert!(tau[k].abs() <= bound * (1.0 + 1e-3) + 1e-3, "{}: {}", j.name, tau[k]);
     }
-    let residual = (&id - &generalized).amax();
+    let residual = eom_residual(&robot, &ctrl, &tau, &q, &v);
     assert!(residual < 1e-6, "{mode:?}: equations of motion violated by {residual}");
 }
 
@@ -241,35 +245,15 @@ fn a_sliding_hqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_mo
 
 #[test]
 fn by_default_the_hierarchy_turns_on_rolling_contacts() {
-    let robot = Robot::wqm().unwrap();
-    let (q, v) = state(&robot);
-    let mut ctrl = WbcController::new(&robot, Mode::Hierarchical, WbcSettings::default()).unwrap();
-    let contact = [true; 4];
-    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
-    ctrl.reset(&m);
-    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
-    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
-    let target = SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0));
-    let mut tau = vec![0.0; 22];
-    assert_eq!(ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau), ControlStatus::Ok);
+    let (.., ctrl, _, _, _) = half_turn_tick(Mode::Hierarchical, WbcSettings::default());
     assert!(!ctrl.status().skidding);
 }
 
 #[test]
 fn with_skid_steering_off_a_turn_keeps_rolling_contacts() {
-    let robot = Robot::wqm().unwrap();
-    let (q, v) = state(&robot);
     let mut s = WbcSettings::default();
     s.skid.enabled = false;
-    let mut ctrl = WbcController::new(&robot, Mode::Weighted, s.clone()).unwrap();
-    let contact = [true; 4];
-    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
-    ctrl.reset(&m);
-    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
-    let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
-    let target = SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0));
-    let mut tau = vec![0.0; 22];
-    assert_eq!(ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 6.5 }, &mut tau), ControlStatus::Ok);
+    let (robot, ctrl, ..) = half_turn_tick(Mode::Weighted, s.clone());
     assert!(!ctrl.status().skidding);
     let vdot = ctrl.solution().rows(0, robot.model.nv()).into_owned();
     for c in &ctrl.tick_data().contacts {
