@@ -33,9 +33,20 @@ pub enum ObsKind {
     /// Base linear velocity in the base frame, m/s (3; legged_gym's `base_lin_vel`, from the
     /// robot's state estimator, as the WBC uses it; not in the seed's observation).
     BaseLinVel,
+    /// The target relative to the EE, in the base frame (6): the position error
+    /// `p_target - p_ee` (m), then the rotation vector of `R_target R_ee^T` (rad, angle in
+    /// [0, pi]). A function of the EE and command terms, given directly so that the network need
+    /// not learn the product of two rotation matrices; not in the seed's observation.
+    EeTargetError,
 }
 
 impl ObsKind {
+    /// Whether the term depends on the command (such terms are left out of the default history,
+    /// which holds the seed's o_t only).
+    pub fn uses_command(self) -> bool {
+        matches!(self, ObsKind::Command | ObsKind::EeTargetError)
+    }
+
     /// Dimension of the term for a robot with `joints` joints, `wheels` of them wheels.
     pub fn dim(self, joints: usize, wheels: usize) -> usize {
         match self {
@@ -45,6 +56,7 @@ impl ObsKind {
             ObsKind::EeRotBase => 9,
             ObsKind::EpsRef => 1,
             ObsKind::Command => 12,
+            ObsKind::EeTargetError => 6,
         }
     }
 }
@@ -281,7 +293,7 @@ impl Contract {
         let history_terms = config
             .history_terms
             .clone()
-            .unwrap_or_else(|| config.observation.iter().map(|t| t.name).filter(|k| *k != ObsKind::Command).collect());
+            .unwrap_or_else(|| config.observation.iter().map(|t| t.name).filter(|k| !k.uses_command()).collect());
         let history_frame_dim = history_terms.iter().map(|k| k.dim(n, wheels)).sum();
         Ok(Self { config, joint_map, is_wheel, scale, torque_limits, obs_dim, history_terms, history_frame_dim })
     }

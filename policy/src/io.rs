@@ -4,6 +4,7 @@
 //! deployment exactly what it saw in training.
 
 use nalgebra::{Matrix3, Vector3};
+use wqm_models::spatial::log3;
 use wqm_models::{forward_kinematics, update_frame_placements, Data, EeCommand, Measurement, Robot};
 
 use crate::contract::{Contract, ObsKind};
@@ -187,6 +188,12 @@ impl PolicyIo {
                     rows(&(rt * t.rotation)).iter().for_each(|x| push(*x, s, c));
                     let p = rt * (t.translation - base.translation);
                     p.iter().for_each(|x| push(*x, s, c));
+                }
+                ObsKind::EeTargetError => {
+                    let t = &command.world_from_target;
+                    let p = rt * (t.translation - ee.translation);
+                    let w = rt * log3(&(t.rotation * ee.rotation.transpose()));
+                    p.iter().chain(w.iter()).for_each(|x| push(*x, s, c));
                 }
             }
         }

@@ -318,3 +318,55 @@ fn latency_delays_the_new_targets_by_the_given_physics_steps() {
     assert!(prompt_torques[0].iter().any(|x| x.abs() > 1e-6));
     assert_eq!(late_torques[3], prompt_torques[0]);
 }
+
+#[test]
+fn the_target_error_term_is_the_target_seen_from_the_ee_in_the_base_frame() {
+    let robot = Robot::wqm().unwrap();
+    let model = &robot.model;
+    let mut config = Contract::seed_default(&robot).unwrap().config;
+    config.observation = vec![ObsTerm { name: ObsKind::EeTargetError, dim: Some(6), scale: 1.0, clip: f64::INFINITY }];
+    config.history_length = 0;
+    let contract = Contract::resolve(config, &robot).unwrap();
+    assert_eq!(contract.obs_dim, 6);
+    let mut io = PolicyIo::new(&robot, contract);
+
+    // Base at (1, 2, 0.5) yawed by +90 degrees, arm out of its default pose.
+    let mut q = robot.pose_q("stand").unwrap();
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    q[0] = 1.0;
+    q[1] = 2.0;
+    q[2] = 0.5;
+    q[5] = h;
+    q[6] = h;
+    q[model.joint("arm_j1").unwrap().idx_q] = 0.4;
+    q[model.joint("arm_j5").unwrap().idx_q] = -0.3;
+    let v = DVector::zeros(model.nv());
+    let mut data = Data::new(model);
+    forward_kinematics(model, &mut data, &q).unwrap();
+    update_frame_placements(model, &mut data);
+    let ee = data.o_m_f[robot.ids.ee_frame];
+
+    // The target: the EE turned by 0.7 rad about world x, then moved by (0.2, -0.1, 0.3) in the
+    // world. Seen from the yawed base, world x is base -y and world y is base +x.
+    let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 0.7).into_inner();
+    let target = SE3::new(turn * ee.rotation, ee.translation + Vector3::new(0.2, -0.1, 0.3));
+    let command = EeCommand { world_from_target: target, eps_ref: 0.0 };
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    io.assemble(&m, &command, true);
+    let o = io.observation();
+    let expected = [-0.1, -0.2, 0.3, 0.0, -0.7, 0.0];
+    for k in 0..6 {
+        assert!((o[k] as f64 - expected[k]).abs() < 1e-6, "term [{k}] = {}, expected {}", o[k], expected[k]);
+    }
+
+    // On the target, the term is zero.
+    io.assemble(&m, &EeCommand { world_from_target: ee, eps_ref: 0.0 }, true);
+    assert!(io.observation().iter().all(|x| x.abs() < 1e-6), "{:?}", io.observation());
+
+    // The default history of a contract with the term holds o_t only: not the command terms.
+    let mut config = Contract::seed_default(&robot).unwrap().config;
+    config.observation.push(ObsTerm { name: ObsKind::EeTargetError, dim: None, scale: 1.0, clip: f64::INFINITY });
+    let contract = Contract::resolve(config, &robot).unwrap();
+    assert!(!contract.history_terms.iter().any(|k| k.uses_command()), "{:?}", contract.history_terms);
+    assert_eq!(contract.obs_dim, 93 + 6);
+}

@@ -143,6 +143,16 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
                 imitation_svg(&args.out.join("imitation.svg"), &im.log, im.settings.loss)?;
             }
         }
+        if im.settings.final_updates > 0 {
+            let (before, after) = im.final_fit(&mut trainer);
+            if args.verbose {
+                eprintln!("imitation final fit: {} Adam steps, loss on the {} aggregated states {before:.4} -> {after:.4}", im.settings.final_updates, im.samples());
+            }
+            write(&args.out.join("imitation_final_fit.csv"), format!("final_updates,samples,loss_before,loss_after\n{},{},{before},{after}\n", im.settings.final_updates, im.samples()))?;
+            let e = trainer.export()?;
+            write(&args.out.join("actor.onnx"), e.actor)?;
+            write(&args.out.join("deploy.toml"), e.deploy)?;
+        }
         im.finish(&mut trainer)?;
         save(&trainer)?;
     }

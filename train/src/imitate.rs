@@ -87,6 +87,15 @@ pub struct ImitationSettings {
     pub minibatch: usize,
     /// Learning rate (default 1e-3).
     pub learning_rate: f64,
+    /// Learning rate of the last round (default none: `learning_rate` throughout). Once the
+    /// expert's share has reached `beta_end` (round `beta_rounds` on), the rate falls
+    /// geometrically from `learning_rate` to this at the last round. A constant Adam rate
+    /// leaves the fit at its noise floor; the falling rate settles it.
+    pub learning_rate_final: Option<f64>,
+    /// Adam steps on the whole aggregate after the last round, the rate falling linearly from
+    /// the last round's to zero (default 0). The policy does not act after them, so their
+    /// states are not labelled: they only fit the data better.
+    pub final_updates: usize,
     /// Samples kept (the oldest dropped beyond; default 500 000).
     pub max_samples: usize,
     /// The expert (`wqp` or `hqp`).
@@ -122,6 +131,8 @@ impl Default for ImitationSettings {
             updates_per_round: 200,
             minibatch: 512,
             learning_rate: 1e-3,
+            learning_rate_final: None,
+            final_updates: 0,
             max_samples: 500_000,
             expert: ExpertKind::Wqp,
             lookahead: true,
@@ -149,6 +160,11 @@ impl ImitationSettings {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(format!("imitation.learning_rate = {}: expected a positive number", self.learning_rate));
         }
+        if let Some(lr) = self.learning_rate_final {
+            if !(lr > 0.0 && lr <= self.learning_rate) {
+                return Err(format!("imitation.learning_rate_final = {lr}: expected a positive rate at most learning_rate ({})", self.learning_rate));
+            }
+        }
         if !(self.std_after > 0.0 && self.std_after.is_finite()) {
             return Err(format!("imitation.std_after = {}: expected a positive standard deviation", self.std_after));
         }
@@ -157,6 +173,21 @@ impl ImitationSettings {
             return Err(format!("imitation.max_tilt_rad = {}: expected an angle in (0, pi] rad", self.max_tilt_rad));
         }
         Ok(())
+    }
+
+    /// The learning rate of round `r` (0-based): `learning_rate` until the expert's share has
+    /// settled, then geometric to `learning_rate_final` at the last round.
+    pub fn learning_rate_at(&self, r: usize) -> f64 {
+        let Some(last) = self.learning_rate_final else { return self.learning_rate };
+        let (start, end) = (self.beta_rounds, self.rounds.saturating_sub(1));
+        if r <= start {
+            return self.learning_rate;
+        }
+        if r >= end {
+            return last;
+        }
+        let f = (r - start) as f64 / (end - start) as f64;
+        self.learning_rate * (last / self.learning_rate).powf(f)
     }
 
     /// The expert's share of episodes at round `r` (0-based).
@@ -491,7 +522,7 @@ impl Imitation {
             let obs: Vec<f32> = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
             let labels: Vec<f32> = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
             let x = trainer.normalize_obs(&obs, false);
-            train_loss += trainer.learner.imitate(&x, &labels, &weights, b, s.learning_rate);
+            train_loss += trainer.learner.imitate(&x, &labels, &weights, b, s.learning_rate_at(self.round));
         }
         train_loss /= s.updates_per_round.max(1) as f64;
         let update_s = t1.elapsed().as_secs_f64();
@@ -522,6 +553,46 @@ impl Imitation {
         };
         self.log.push(row.clone());
         Ok(row)
+    }
+
+    /// Samples aggregated so far (as of the last round).
+    pub fn samples(&self) -> usize {
+        self.log.last().map_or(0, |r| r.samples)
+    }
+
+    /// The final fit (`final_updates` Adam steps on the aggregate, the rate falling linearly to
+    /// zero from the last round's). Returns the loss over the whole aggregate before and after.
+    pub fn final_fit(&mut self, trainer: &mut Trainer) -> (f64, f64) {
+        let s = self.settings.clone();
+        let (od, ad) = (trainer.envs().obs_dim, trainer.envs().act_dim);
+        let weights = loss_weights(trainer.contract(), s.loss);
+        let before = self.aggregate_loss(trainer, &weights);
+        let m = self.data.len(od);
+        let b = s.minibatch.min(m);
+        let lr0 = s.learning_rate_at(s.rounds.saturating_sub(1));
+        for k in 0..s.final_updates {
+            let lr = lr0 * (1.0 - k as f64 / s.final_updates as f64);
+            let idx: Vec<usize> = (0..b).map(|_| self.rng.random_range(0..m)).collect();
+            let obs: Vec<f32> = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
+            let labels: Vec<f32> = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
+            let x = trainer.normalize_obs(&obs, false);
+            trainer.learner.imitate(&x, &labels, &weights, b, lr);
+        }
+        (before, self.aggregate_loss(trainer, &weights))
+    }
+
+    /// The loss over every aggregated sample, in chunks.
+    fn aggregate_loss(&self, trainer: &mut Trainer, weights: &[f32]) -> f64 {
+        let (od, ad) = (trainer.envs().obs_dim, trainer.envs().act_dim);
+        let m = self.data.len(od);
+        let mut sum = 0.0;
+        for start in (0..m).step_by(4096) {
+            let end = (start + 4096).min(m);
+            let x = trainer.normalize_obs(&self.data.obs[start * od..end * od], false);
+            let mu = trainer.learner.actor_mean(&x, &[], &[], end - start);
+            sum += mu.iter().zip(&self.data.labels[start * ad..end * ad]).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum::<f64>();
+        }
+        sum / (m * ad).max(1) as f64
     }
 
     /// Ends the phase: PPO starts from the cloned actor with `std_after`, on fresh episodes.

@@ -258,3 +258,46 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
     assert!(!s.imitation.expert_wbc.skid.enabled, "the expert trained without skid steering");
     assert_eq!((s.imitation.rounds, s.seed, s.envs), (100, 1, 32));
 }
+
+#[test]
+fn the_learning_rate_falls_geometrically_once_beta_has_settled_and_is_checked() {
+    let s = ImitationSettings { rounds: 6, beta_rounds: 2, learning_rate: 1e-3, learning_rate_final: Some(1e-5), ..ImitationSettings::default() };
+    let lr: Vec<f64> = (0..6).map(|r| s.learning_rate_at(r)).collect();
+    // Rounds 0..=2 at the start rate, then a factor 10 per round to the last (round 5).
+    let expected = [1e-3, 1e-3, 1e-3, 1e-3 * 10f64.powf(-2.0 / 3.0), 1e-3 * 10f64.powf(-4.0 / 3.0), 1e-5];
+    for (r, (a, b)) in lr.iter().zip(expected).enumerate() {
+        assert!((a - b).abs() < 1e-12 * b.max(1e-9) + 1e-15, "round {r}: {a} vs {b}");
+    }
+    assert!(lr.windows(2).all(|w| w[1] <= w[0]), "{lr:?}");
+    // Without a final rate the rate is constant.
+    let flat = ImitationSettings { rounds: 6, beta_rounds: 2, ..ImitationSettings::default() };
+    assert!((0..6).all(|r| flat.learning_rate_at(r) == flat.learning_rate));
+    // A final rate above the start or not positive is refused by name.
+    for bad in [2e-3, 0.0, -1e-4] {
+        let e = ImitationSettings { learning_rate_final: Some(bad), ..ImitationSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("learning_rate_final"), "{e}");
+    }
+    let parsed: TrainSettings = toml::from_str("[imitation]\nlearning_rate_final = 1e-4\nfinal_updates = 300\n").unwrap();
+    assert_eq!(parsed.imitation.learning_rate_final, Some(1e-4));
+    assert_eq!(parsed.imitation.final_updates, 300);
+}
+
+#[test]
+fn the_final_fit_lowers_the_loss_on_the_aggregate() {
+    let robot = Robot::wqm().unwrap();
+    let mut settings = small(5);
+    settings.imitation.rounds = 3;
+    settings.imitation.updates_per_round = 10;
+    settings.imitation.final_updates = 400;
+    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    for _ in 0..3 {
+        im.round(&mut t).unwrap();
+    }
+    let before_actor = t.export().unwrap().actor;
+    let (before, after) = im.final_fit(&mut t);
+    assert!(before.is_finite() && after.is_finite());
+    assert!(after < 0.7 * before, "aggregate loss {before} -> {after}");
+    assert_ne!(t.export().unwrap().actor, before_actor, "the fit changed the exported actor");
+    assert_eq!(im.samples(), 3 * 4 * 15);
+}
