@@ -199,6 +199,13 @@ impl ImitationSettings {
     }
 }
 
+/// The sum of squared weighted errors between predicted and label actions (`weights` per
+/// action entry, repeated over the samples).
+fn weighted_sq_error(predicted: &[f32], labels: &[f32], weights: &[f32]) -> f64 {
+    let ad = weights.len().max(1);
+    predicted.iter().zip(labels).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum()
+}
+
 /// One row of the imitation log.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ImitationRow {
@@ -511,16 +518,14 @@ impl Imitation {
         let fresh = trainer.normalize_obs(&new_obs, false);
         let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);
         let weights = loss_weights(&contract, s.loss);
-        let fresh_loss = fresh_mu.iter().zip(&new_labels).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum::<f64>()
+        let fresh_loss = weighted_sq_error(&fresh_mu, &new_labels, &weights)
             / new_labels.len().max(1) as f64;
         self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);
         let m = self.data.len(od);
         let mut train_loss = 0.0;
         let b = s.minibatch.min(m);
         for _ in 0..s.updates_per_round {
-            let idx: Vec<usize> = (0..b).map(|_| self.rng.random_range(0..m)).collect();
-            let obs: Vec<f32> = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
-            let labels: Vec<f32> = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
+            let (obs, labels) = self.minibatch(b, od, ad);
             let x = trainer.normalize_obs(&obs, false);
             train_loss += trainer.learner.imitate(&x, &labels, &weights, b, s.learning_rate_at(self.round));
         }
@@ -572,13 +577,20 @@ impl Imitation {
         let lr0 = s.learning_rate_at(s.rounds.saturating_sub(1));
         for k in 0..s.final_updates {
             let lr = lr0 * (1.0 - k as f64 / s.final_updates as f64);
-            let idx: Vec<usize> = (0..b).map(|_| self.rng.random_range(0..m)).collect();
-            let obs: Vec<f32> = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
-            let labels: Vec<f32> = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
+            let (obs, labels) = self.minibatch(b, od, ad);
             let x = trainer.normalize_obs(&obs, false);
             trainer.learner.imitate(&x, &labels, &weights, b, lr);
         }
         (before, self.aggregate_loss(trainer, &weights))
+    }
+
+    /// `b` aggregated samples drawn with replacement: raw observations and labels.
+    fn minibatch(&mut self, b: usize, od: usize, ad: usize) -> (Vec<f32>, Vec<f32>) {
+        let m = self.data.len(od);
+        let idx: Vec<usize> = (0..b).map(|_| self.rng.random_range(0..m)).collect();
+        let obs = idx.iter().flat_map(|&i| self.data.obs[i * od..(i + 1) * od].iter().copied()).collect();
+        let labels = idx.iter().flat_map(|&i| self.data.labels[i * ad..(i + 1) * ad].iter().copied()).collect();
+        (obs, labels)
     }
 
     /// The loss over every aggregated sample, in chunks.
@@ -590,7 +602,7 @@ impl Imitation {
             let end = (start + 4096).min(m);
             let x = trainer.normalize_obs(&self.data.obs[start * od..end * od], false);
             let mu = trainer.learner.actor_mean(&x, &[], &[], end - start);
-            sum += mu.iter().zip(&self.data.labels[start * ad..end * ad]).enumerate().map(|(i, (a, b))| ((a - b) * weights[i % ad]) as f64).map(|e| e * e).sum::<f64>();
+            sum += weighted_sq_error(&mu, &self.data.labels[start * ad..end * ad], weights);
         }
         sum / (m * ad).max(1) as f64
     }
