@@ -89,8 +89,9 @@ pub struct ImitationSettings {
     pub learning_rate: f64,
     /// Learning rate of the last round (default none: `learning_rate` throughout). Once the
     /// expert's share has reached `beta_end` (round `beta_rounds` on), the rate falls
-    /// geometrically from `learning_rate` to this at the last round. A constant Adam rate
-    /// leaves the fit at its noise floor; the falling rate settles it.
+    /// geometrically from `learning_rate` to this at the last round. On the bundled recipe
+    /// (`models/policies/README.md`) a fall to 1e-4 left the training loss where it was and
+    /// lowered the loss on fresh states by a quarter.
     pub learning_rate_final: Option<f64>,
     /// Adam steps on the whole aggregate after the last round, the rate falling linearly from
     /// the last round's to zero (default 0). The policy does not act after them, so their
@@ -566,13 +567,17 @@ impl Imitation {
     }
 
     /// The final fit (`final_updates` Adam steps on the aggregate, the rate falling linearly to
-    /// zero from the last round's). Returns the loss over the whole aggregate before and after.
+    /// zero from the last round's). Returns the loss over the whole aggregate before and after
+    /// (both 0 and no step with nothing aggregated).
     pub fn final_fit(&mut self, trainer: &mut Trainer) -> (f64, f64) {
         let s = self.settings.clone();
         let (od, ad) = (trainer.envs().obs_dim, trainer.envs().act_dim);
         let weights = loss_weights(trainer.contract(), s.loss);
         let before = self.aggregate_loss(trainer, &weights);
         let m = self.data.len(od);
+        if m == 0 {
+            return (before, before);
+        }
         let b = s.minibatch.min(m);
         let lr0 = s.learning_rate_at(s.rounds.saturating_sub(1));
         for k in 0..s.final_updates {
