@@ -149,10 +149,8 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
                 eprintln!("imitation final fit: {} Adam steps, loss on the {} aggregated states {before:.4} -> {after:.4}", im.settings.final_updates, im.samples());
             }
             write(&args.out.join("imitation_final_fit.csv"), format!("final_updates,samples,loss_before,loss_after\n{},{},{before},{after}\n", im.settings.final_updates, im.samples()))?;
-            let e = trainer.export()?;
-            write(&args.out.join("actor.onnx"), e.actor)?;
-            write(&args.out.join("deploy.toml"), e.deploy)?;
         }
+        // `save` exports the actor as it stands now, after the final fit.
         im.finish(&mut trainer)?;
         save(&trainer)?;
     }
