@@ -263,7 +263,7 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
 fn the_learning_rate_falls_geometrically_once_beta_has_settled_and_is_checked() {
     let s = ImitationSettings { rounds: 6, beta_rounds: 2, learning_rate: 1e-3, learning_rate_final: Some(1e-5), ..ImitationSettings::default() };
     let lr: Vec<f64> = (0..6).map(|r| s.learning_rate_at(r)).collect();
-    // Rounds 0..=2 at the start rate, then a factor 10 per round to the last (round 5).
+    // Rounds 0..=2 at the start rate, then a factor 100^(1/3) per round to 1e-5 at the last (round 5).
     let expected = [1e-3, 1e-3, 1e-3, 1e-3 * 10f64.powf(-2.0 / 3.0), 1e-3 * 10f64.powf(-4.0 / 3.0), 1e-5];
     for (r, (a, b)) in lr.iter().zip(expected).enumerate() {
         assert!((a - b).abs() < 1e-12 * b.max(1e-9) + 1e-15, "round {r}: {a} vs {b}");
