@@ -321,6 +321,10 @@ pub struct SkidSettings {
     /// ... and in the hierarchical controller too (default false: on `random_around`, 200
     /// trials, seed 0, the hierarchy with skid steering reached more targets, 86.9 % against
     /// 76.0 %, but fell in 20 % of the trials, most in turns in place, against none without).
+    /// In those turns the trunk's yaw swings by about 0.4 rad either way around the wheels'
+    /// at about 1 Hz; the weighted controller's does too, and mostly survives it. Halving
+    /// `max_yaw_rate_rad_s` kept the hierarchy standing (98.3 % of the first 60 trials) but
+    /// left turns unfinished (d_p 0.323 m against 0.123 m).
     pub hierarchical: bool,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
@@ -338,14 +342,14 @@ pub struct SkidSettings {
     pub yaw_rate_gain: f64,
     /// Largest yaw-rate reference, rad/s (default 0.6).
     pub max_yaw_rate_rad_s: f64,
-    /// Rim overspeed per yaw-rate error, m/s per rad/s (default 0.5). Each wheel's speed
+    /// Rim overspeed per yaw-rate error, m/s per rad/s (default 0.25). Each wheel's speed
     /// reference is the rim speed at which its Coulomb friction has no yaw moment at the
     /// wheels' measured turn rate (the slip along the wheel's lever about the wheels'
     /// centroid), plus
     /// this gain times `yaw_rate_ref - yaw_rate` along its heading: the friction of an
     /// overspinning wheel tilts toward its heading and turns the trunk toward the reference.
     pub overspeed_gain: f64,
-    /// Largest wheel speed reference, rad/s (default 12).
+    /// Largest wheel speed reference, rad/s (default 8).
     pub max_wheel_speed_rad_s: f64,
     /// Wheel speed tracking gain, 1/s (default 20).
     pub spin_gain: f64,
@@ -450,6 +454,12 @@ pub struct HqpSettings {
     /// the EE whenever the arm meets a joint limit, measured as a 0.3 m sway on the circle);
     /// then the stow posture; then regularisation. `wheel_spin` (the skid-steering wheel
     /// speeds, rows of zeros while the wheels roll) sits with the drive task it replaces.
+    /// The regularisation keeps a level of its own although that costs a QP per tick: with
+    /// it weighted inside the task level (`[["trunk_posture"], ["ee_pose", "drive",
+    /// "wheel_placement", "wheel_spin", "arm_stow", "posture", "contact_force", "torque"]]`,
+    /// 2 QPs instead of 3 in the manipulation phase, a tick 41 % shorter) `random_around`
+    /// (200 trials, seed 0, decimation 4) reached 58.0 % of the targets against 76.0 %, with
+    /// d_p 0.366 m against 0.270 m and d_theta 0.400 rad against 0.338 rad.
     pub levels: Vec<Vec<String>>,
     /// Phase offset `a` of the phase-scaled tasks (`ee_pose` by `1 - D`, `arm_stow` by `D`,
     /// each ramped as `(x - a) / (1 - a)` and floored at 0), in both controllers (default
