@@ -7,6 +7,8 @@
 //! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
 //! that every tick solves a fresh problem.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{DVector, Vector3};
 use std::hint::black_box;
@@ -15,13 +17,8 @@ use wqm_wbc::{Mode, WbcController, WbcSettings};
 
 fn benches(c: &mut Criterion) {
     let robot = Robot::wqm().expect("embedded robot");
-    let q0 = robot.pose_q("stand").expect("stand pose");
+    let common::Standing { q0, ee, reach: command } = common::standing(&robot);
     let nv = robot.model.nv();
-    let mut data = wqm_models::Data::new(&robot.model);
-    wqm_models::forward_kinematics(&robot.model, &mut data, &q0).expect("fk");
-    wqm_models::update_frame_placements(&robot.model, &mut data);
-    let ee = data.o_m_f[robot.ids.ee_frame];
-    let command = EeCommand { world_from_target: SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, 0.02, -0.03)), eps_ref: 0.1 };
     // 3 m behind with the gripper pointing backward: the plan turns, the wheels slide.
     let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
     let behind = EeCommand { world_from_target: SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0)), eps_ref: 6.5 };
@@ -34,7 +31,8 @@ fn benches(c: &mut Criterion) {
         ("hqp_rebuild", Mode::Hierarchical, true, None, command),
         // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
         ("wqp_sliding", Mode::Weighted, false, None, behind),
-        // Regularisation weighted inside the task level instead of a level of its own.
+        // Regularisation weighted inside the task level instead of a level of its own: one QP
+        // fewer, at a cost in tracking (see the default levels' doc in `HqpSettings`).
         (
             "hqp_two_task_levels",
             Mode::Hierarchical,
@@ -62,10 +60,7 @@ fn benches(c: &mut Criterion) {
         group.bench_function(name, |b| {
             b.iter(|| {
                 k += 1;
-                let phase = (k % 200) as f64 / 200.0 * std::f64::consts::TAU;
-                v[0] = 0.02 * phase.sin();
-                v[4] = 0.05 * phase.cos();
-                q[2] = q0[2] + 0.002 * phase.sin();
+                common::sway(k, &q0, &mut q, &mut v);
                 let m = Measurement { t_s: 0.002 * k as f64, q: &q, v: &v, wheel_contact: &contact };
                 black_box(ctrl.control(&m, &command, &mut tau));
             })
