@@ -322,9 +322,9 @@ pub struct SkidSettings {
     /// trials, seed 0, the hierarchy with skid steering reached more targets, 86.9 % against
     /// 76.0 %, but fell in 20 % of the trials, most in turns in place, against none without).
     /// In those turns the trunk's yaw swings by about 0.4 rad either way around the wheels'
-    /// at about 1 Hz; the weighted controller's does too, and mostly survives it. Halving
-    /// `max_yaw_rate_rad_s` kept the hierarchy standing (98.3 % of the first 60 trials) but
-    /// left turns unfinished (d_p 0.323 m against 0.123 m).
+    /// at about 1 Hz; the weighted controller's trunk swings too, and mostly survives it.
+    /// Halving `max_yaw_rate_rad_s` kept the hierarchy standing (98.3 % of the first 60
+    /// trials) but left turns unfinished (d_p 0.323 m against 0.123 m).
     pub hierarchical: bool,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
