@@ -10,15 +10,14 @@
 mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::{DVector, Vector3};
+use nalgebra::Vector3;
 use std::hint::black_box;
 use wqm_models::{Controller, EeCommand, Measurement, Robot, SE3};
-use wqm_wbc::{Mode, WbcController, WbcSettings};
+use wqm_wbc::{Mode, WbcSettings};
 
 fn benches(c: &mut Criterion) {
     let robot = Robot::wqm().expect("embedded robot");
     let common::Standing { q0, ee, reach: command } = common::standing(&robot);
-    let nv = robot.model.nv();
     // 3 m behind with the gripper pointing backward: the plan turns, the wheels slide.
     let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * ee.rotation;
     let behind = EeCommand { world_from_target: SE3::new(back, ee.translation + Vector3::new(-3.0, 0.0, 0.0)), eps_ref: 6.5 };
@@ -50,11 +49,7 @@ fn benches(c: &mut Criterion) {
             s.hqp.levels = levels.iter().map(|l: &Vec<&str>| l.iter().map(|n| n.to_string()).collect()).collect();
         }
         s.solver.rebuild_each_tick = rebuild;
-        s.solver.time_limit_s = 1.0;
-        let mut ctrl = WbcController::new(&robot, mode, s).expect("controller");
-        let mut q = q0.clone();
-        let mut v = DVector::zeros(nv);
-        ctrl.reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact });
+        let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
         let mut k = 0u64;
         group.bench_function(name, |b| {

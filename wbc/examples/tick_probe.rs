@@ -8,27 +8,20 @@
 #[path = "../benches/common/mod.rs"]
 mod common;
 
-use nalgebra::DVector;
 use wqm_models::{Controller, Measurement, Robot};
-use wqm_wbc::{Mode, WbcController, WbcSettings};
+use wqm_wbc::{Mode, WbcSettings};
 
 fn main() {
     let robot = Robot::wqm().expect("embedded robot");
     let common::Standing { q0, reach: command, .. } = common::standing(&robot);
-    let nv = robot.model.nv();
     let contact = [true; 4];
     let file = std::env::args().nth(1);
     for mode in [Mode::Weighted, Mode::Hierarchical] {
-        let mut s = match &file {
+        let s = match &file {
             Some(f) => WbcSettings::from_toml_file(f).expect("settings"),
             None => WbcSettings::default(),
         };
-        // Outcomes must not depend on the machine's load: iterations bound the solve.
-        s.solver.time_limit_s = 1.0;
-        let mut ctrl = WbcController::new(&robot, mode, s).expect("controller");
-        let mut q = q0.clone();
-        let mut v = DVector::zeros(nv);
-        ctrl.reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact });
+        let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
         let (mut iterations, mut qps, mut solve) = (0u64, 0usize, 0.0);
         let mut ticks = Vec::new();

@@ -3,7 +3,8 @@
 //! tick so that every tick solves a fresh problem.
 
 use nalgebra::{DVector, Vector3};
-use wqm_models::{EeCommand, Robot, SE3};
+use wqm_models::{Controller, EeCommand, Measurement, Robot, SE3};
+use wqm_wbc::{Mode, WbcController, WbcSettings};
 
 /// The standing start and the reach command (each includer reads the fields it needs).
 #[allow(dead_code)]
@@ -33,4 +34,16 @@ pub fn sway(k: u64, q0: &DVector<f64>, q: &mut DVector<f64>, v: &mut DVector<f64
     v[0] = 0.02 * phase.sin();
     v[4] = 0.05 * phase.cos();
     q[2] = q0[2] + 0.002 * phase.sin();
+}
+
+/// A controller of `mode` with settings `s`, reset at `q0` at rest on four wheel contacts, and
+/// that state (`q`, `v`) to sway. Its time limit is raised so that outcomes never depend on
+/// the machine's load (iterations bound the solve).
+pub fn started(robot: &Robot, mode: Mode, mut s: WbcSettings, q0: &DVector<f64>) -> (WbcController, DVector<f64>, DVector<f64>) {
+    s.solver.time_limit_s = 1.0;
+    let mut ctrl = WbcController::new(robot, mode, s).expect("controller");
+    let q = q0.clone();
+    let v = DVector::zeros(robot.model.nv());
+    ctrl.reset(&Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] });
+    (ctrl, q, v)
 }
