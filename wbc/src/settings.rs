@@ -251,11 +251,25 @@ pub struct WheelPlacementSettings {
     pub kd: f64,
     /// Weight in the weighted QP (default 5).
     pub weight: f64,
+    /// The target turns with the trunk (default false). With true the PD acts on the wheel's
+    /// position in the trunk's frame: its velocity error is `w x T - v_rel` and the target's
+    /// acceleration `alpha x T + w x (w x T)` is in the row (`T` the target, `w` and `alpha`
+    /// the trunk's angular velocity and acceleration). With false the damping acts on the
+    /// world-frame relative velocity, which brakes a turning robot's wheels against its
+    /// trunk's yaw, and the trunk's angular acceleration is left out of the task, so the trunk
+    /// may turn on its legs at no cost until the position error builds up. True turns by skid
+    /// steering without the trunk's yaw swinging around the wheels' (`random_around`, first 60
+    /// trials, seed 0, decimation 4, hierarchy with `skid.hierarchical`: 95.0 % success
+    /// against 78.3 %, d_theta 0.058 rad against 0.096 rad), but it takes away the leg twist
+    /// that turns on rolling wheels: four of the closed-loop turning tests (3 m to the side for
+    /// both controllers; 3 m behind and the half-turn for the hierarchy) fail with it. So it
+    /// is not the default yet.
+    pub rotating_target: bool,
 }
 
 impl Default for WheelPlacementSettings {
     fn default() -> Self {
-        Self { kp: 50.0, kd: 14.0, weight: 5.0 }
+        Self { kp: 50.0, kd: 14.0, weight: 5.0, rotating_target: false }
     }
 }
 

@@ -3,7 +3,10 @@
 //! `w ||A x - b||^2`; the hierarchical QP gives each level its tasks.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use wqm_models::{spatial::log3, Robot};
+use wqm_models::{
+    spatial::{log3, skew},
+    Robot,
+};
 
 use crate::kinematics::TickData;
 use crate::layout::Layout;
@@ -356,19 +359,31 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
             }
         }
         TaskKind::WheelPlacement => {
+            // e = T - rel with T = R n the target and rel the wheel centre from the trunk
+            // (world-aligned). With the target turning with the trunk, e' = w x T - rel' and
+            // e'' = alpha x T + w x (w x T) - rel''; alpha = J_ang vdot + bias_ang, and
+            // -(alpha x T) = [T]x alpha goes to the left: rel'' + [T]x alpha = PD + w x (w x T).
             let base = &t.base;
             let pb = base.world_from_frame.translation;
+            let w = Vector3::new(base.twist[3], base.twist[4], base.twist[5]);
+            let bias_ang = Vector3::new(base.bias[3], base.bias[4], base.bias[5]);
+            let wp = &s.wheel_placement;
             for (i, wc) in t.wheel_centers.iter().enumerate() {
                 let target = base.world_from_frame.rotation * inp.constants.wheel_nominal[i];
                 let rel = wc.world_from_frame.translation - pb;
+                let (tx, target_v, target_a) = if wp.rotating_target {
+                    (skew(&target), w.cross(&target), w.cross(&w.cross(&target)) - skew(&target) * bias_ang)
+                } else {
+                    (Matrix3::zeros(), Vector3::zeros(), Vector3::zeros())
+                };
                 for k in 0..2 {
                     let row = row0 + 2 * i + k;
                     for c in 0..wc.jacobian.ncols() {
-                        a[(row, c)] = wc.jacobian[(k, c)] - base.jacobian[(k, c)];
+                        let turn = tx[(k, 0)] * base.jacobian[(3, c)] + tx[(k, 1)] * base.jacobian[(4, c)] + tx[(k, 2)] * base.jacobian[(5, c)];
+                        a[(row, c)] = wc.jacobian[(k, c)] - base.jacobian[(k, c)] + turn;
                     }
                     let rel_v = wc.twist[k] - base.twist[k];
-                    b[row] = s.wheel_placement.kp * (target[k] - rel[k]) - s.wheel_placement.kd * rel_v
-                        - (wc.bias[k] - base.bias[k]);
+                    b[row] = wp.kp * (target[k] - rel[k]) + wp.kd * (target_v[k] - rel_v) + target_a[k] - (wc.bias[k] - base.bias[k]);
                 }
             }
         }

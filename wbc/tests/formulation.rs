@@ -424,3 +424,60 @@ fn a_wheel_out_of_contact_carries_no_force() {
     let others: f64 = (0..4).filter(|&i| i != 2).map(|i| ctrl.solution()[ctrl.layout().force(i).start + 2]).sum();
     assert!(others > 0.5 * robot.model.total_mass() * 9.81);
 }
+
+/// The wheel placement rows `(A, b)` of one tick at the stand pose with base velocity `v_base`
+/// (body frame: linear, angular) and every joint at rest.
+fn wheel_placement_rows(rotating_target: bool, v_base: [f64; 6]) -> (nalgebra::DMatrix<f64>, DVector<f64>) {
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let mut v = DVector::zeros(robot.model.nv());
+    v.rows_mut(0, 6).copy_from_slice(&v_base);
+    let mut settings = WbcSettings::default();
+    settings.wheel_placement.rotating_target = rotating_target;
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, settings).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let mut tau = vec![0.0; 22];
+    ctrl.control(&m, &EeCommand { world_from_target: ee, eps_ref: 0.0 }, &mut tau);
+    let rows = ctrl.task_rows();
+    let r = rows.range[TaskKind::WheelPlacement as usize].clone();
+    (rows.a.rows(r.start, r.len()).into_owned(), rows.b.rows(r.start, r.len()).into_owned())
+}
+
+#[test]
+fn a_robot_turning_rigidly_with_its_wheels_at_nominal_satisfies_the_wheel_placement_task() {
+    // At the stand pose the wheels are exactly at their nominal places. Turning rigidly at a
+    // constant 0.5 rad/s (vdot = 0), the wheel centres stay there in the trunk's frame, so
+    // the task asks for nothing: b = 0 (its residual at vdot = 0).
+    let (_, b) = wheel_placement_rows(true, [0.0, 0.0, 0.0, 0.0, 0.0, 0.5]);
+    assert!(b.amax() < 1e-9, "b = {b}");
+    // With the target fixed in the world-aligned frame, the damping brakes the turn: about
+    // kd w r = 14 x 0.5 x 0.3 m/s^2 per wheel.
+    let (_, b_fixed) = wheel_placement_rows(false, [0.0, 0.0, 0.0, 0.0, 0.0, 0.5]);
+    assert!(b_fixed.amax() > 1.0, "b = {b_fixed}");
+}
+
+#[test]
+fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_error() {
+    // At rest, a yaw acceleration of the whole robot (base only, joints at rest) moves the
+    // wheels with the trunk: A vdot = 0. A trunk that turns on its legs, the wheels left
+    // behind, is not: the same acceleration with the legs turning back is an error.
+    let (a, b) = wheel_placement_rows(true, [0.0; 6]);
+    assert!(b.amax() < 1e-9, "b = {b}");
+    let robot = Robot::wqm().unwrap();
+    let mut vdot = DVector::zeros(a.ncols());
+    vdot[5] = 2.0;
+    assert!((&a * &vdot).amax() < 1e-9, "A vdot = {}", &a * &vdot);
+    // Without the turning target the task sees the carried wheels as moving off.
+    let (a_fixed, _) = wheel_placement_rows(false, [0.0; 6]);
+    assert!((&a_fixed * &vdot).amax() > 0.1, "A vdot = {}", &a_fixed * &vdot);
+    // And the rows are the wheel's acceleration in the trunk frame: one hip accelerating
+    // moves only its own wheel's rows.
+    let haa = robot.model.joint("LF_HAA").unwrap().idx_v;
+    let mut hip = DVector::zeros(a.ncols());
+    hip[haa] = 1.0;
+    let moved: Vec<usize> = (0..a.nrows()).filter(|&r| (&a * &hip)[r].abs() > 1e-9).collect();
+    assert!(!moved.is_empty() && moved.iter().all(|&r| r / 2 == moved[0] / 2), "rows moved: {moved:?}");
+}
