@@ -338,7 +338,9 @@ pub struct SkidSettings {
     /// In those turns the trunk's yaw swings by about 0.4 rad either way around the wheels'
     /// at about 1 Hz; the weighted controller's trunk swings too, and mostly survives it.
     /// Halving `max_yaw_rate_rad_s` kept the hierarchy standing (98.3 % of the first 60
-    /// trials) but left turns unfinished (d_p 0.323 m against 0.123 m).
+    /// trials) but left turns unfinished (d_p 0.323 m against 0.123 m). The swing comes from
+    /// the wheel placement task; with `wheel_placement.rotating_target` the hierarchy with
+    /// skid steering succeeded in 97.5 % of the 200 trials (d_p 0.115 m, d_theta 0.082 rad).
     pub hierarchical: bool,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
