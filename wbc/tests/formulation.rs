@@ -462,8 +462,7 @@ fn a_robot_turning_rigidly_with_its_wheels_at_nominal_satisfies_the_wheel_placem
 #[test]
 fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_error() {
     // At rest, a yaw acceleration of the whole robot (base only, joints at rest) moves the
-    // wheels with the trunk: A vdot = 0. A trunk that turns on its legs, the wheels left
-    // behind, is not: the same acceleration with the legs turning back is an error.
+    // wheels with the trunk: A vdot = 0.
     let (a, b) = wheel_placement_rows(true, [0.0; 6]);
     assert!(b.amax() < 1e-9, "b = {b}");
     let robot = Robot::wqm().unwrap();
@@ -473,8 +472,7 @@ fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_erro
     // Without the turning target the task sees the carried wheels as moving off.
     let (a_fixed, _) = wheel_placement_rows(false, [0.0; 6]);
     assert!((&a_fixed * &vdot).amax() > 0.1, "A vdot = {}", &a_fixed * &vdot);
-    // And the rows are the wheel's acceleration in the trunk frame: one hip accelerating
-    // moves only its own wheel's rows.
+    // And the rows are per wheel: one hip accelerating moves only its own wheel's rows.
     let haa = robot.model.joint("LF_HAA").unwrap().idx_v;
     let mut hip = DVector::zeros(a.ncols());
     hip[haa] = 1.0;
