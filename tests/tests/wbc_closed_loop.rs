@@ -4,13 +4,16 @@
 use nalgebra::Vector3;
 use wqm_models::{spatial::log3, Controller, EeCommand, Measurement, Robot, SE3};
 use wqm_sim::{Push, Sim, SimSettings, Terrain};
-use wqm_wbc::{Mode, WbcController, WbcSettings};
+use wqm_wbc::{Mode, SolverOutcome, WbcController, WbcSettings};
 
 /// What a closed-loop run saw.
 #[derive(Debug, Default)]
 struct Run {
     fallbacks: usize,
     first_fallback: Option<String>,
+    /// Ticks whose hierarchy stopped at a failed lower level (`SolverOutcome::Truncated`).
+    truncated: usize,
+    first_truncated: Option<String>,
     failed: Option<String>,
     worst_torque_ratio: f64,
     /// (t, position error, rotation error) per tick.
@@ -63,6 +66,10 @@ fn run_with(mode: Mode, settings: WbcSettings, seconds: f64, target: impl Fn(f64
             }
             out.first_fallback.get_or_insert(format!("t = {t:.3}: {why}"));
         }
+        if ctrl.status().outcome == SolverOutcome::Truncated {
+            out.truncated += 1;
+            out.first_truncated.get_or_insert(format!("t = {t:.3}: {:?}", ctrl.status().truncated));
+        }
         out.solves.push((ctrl.status().iterations, ctrl.status().tick_time_s));
         for (x, j) in tau.iter().zip(robot.model.joints()) {
             assert!(x.is_finite());
@@ -84,13 +91,15 @@ fn run_with(mode: Mode, settings: WbcSettings, seconds: f64, target: impl Fn(f64
     st.sort_by(f64::total_cmp);
     if !it.is_empty() {
         eprintln!(
-            "{mode:?}: iterations median {} max {}, tick time median {:.0} us p99 {:.0} us max {:.0} us, fallbacks {}",
+            "{mode:?}: iterations median {} max {}, tick time median {:.0} us p99 {:.0} us max {:.0} us, fallbacks {}, truncated {} (first {:?})",
             it[it.len() / 2],
             it[it.len() - 1],
             st[st.len() / 2] * 1e6,
             st[st.len() * 99 / 100] * 1e6,
             st[st.len() - 1] * 1e6,
-            out.fallbacks
+            out.fallbacks,
+            out.truncated,
+            out.first_truncated
         );
     }
     let (q, _) = sim.state();
@@ -140,6 +149,7 @@ fn mean_errors(r: &Run, from_s: f64) -> (f64, f64) {
 fn check_clean(mode: Mode, r: &Run) {
     assert!(r.failed.is_none(), "{mode:?}: {:?}", r.failed);
     assert_eq!(r.fallbacks, 0, "{mode:?}: {:?}", r.first_fallback);
+    assert_eq!(r.truncated, 0, "{mode:?}: {:?}", r.first_truncated);
     assert!(r.worst_torque_ratio <= 1.0 + 1e-12);
 }
 

@@ -6,7 +6,7 @@ use nalgebra::DVector;
 use wqm_models::{ControlStatus, Controller, EeCommand, Measurement, PhaseVariable, Robot};
 
 use crate::error::WbcError;
-use crate::formulation::{status_usable, Hqp, TaskRows, Wqp};
+use crate::formulation::{status_usable, Hqp, HqpEnd, TaskRows, Wqp};
 use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::plan::{Planner, References};
@@ -31,6 +31,10 @@ pub enum SolverOutcome {
     Solved,
     /// At least one QP ended `AlmostSolved` (reduced accuracy), accepted by the settings.
     AlmostSolved,
+    /// A level of the hierarchy below the first failed (`hqp.keep_levels_above`): its tasks
+    /// were left out of the tick, the levels below solved without them, and every hard
+    /// constraint holds; [`WbcStatus::truncated`] says which level failed and how.
+    Truncated,
 
     /// A QP failed; the torques are the fallback's.
     Failed,
@@ -62,6 +66,9 @@ pub struct WbcStatus {
     /// The wheels slide this tick (skid steering).
     pub skidding: bool,
 
+    /// The hierarchy levels that failed, and how, when the outcome is `Truncated`
+    /// (`"QP 2: MaxIterations"`, several joined by `"; "`).
+    pub truncated: Option<String>,
     /// Why the torques are the fallback's, if they are.
     pub fallback: Option<String>,
 }
@@ -79,6 +86,7 @@ impl Default for WbcStatus {
             eps_ref: 0.0,
             residuals: [0.0; N_TASKS],
             skidding: false,
+            truncated: None,
             fallback: None,
         }
     }
@@ -89,6 +97,16 @@ impl WbcStatus {
     pub fn residual(&self, kind: TaskKind) -> f64 {
         self.residuals[kind as usize]
     }
+}
+
+/// Appends one QP's failure to the tick's (`"QP 1: MaxIterations; QP 3: ..."`).
+fn add_failure(failed: &mut Option<String>, what: std::fmt::Arguments<'_>) {
+    use std::fmt::Write;
+    let text = failed.get_or_insert_with(String::new);
+    if !text.is_empty() {
+        text.push_str("; ");
+    }
+    let _ = text.write_fmt(what);
 }
 
 fn status_name(s: clarabel::solver::SolverStatus) -> &'static str {
@@ -307,8 +325,10 @@ impl WbcController {
         let mut last_status = clarabel::solver::SolverStatus::Unsolved;
         let mut almost = false;
         let mut failed: Option<String> = None;
+        let mut truncated: Option<String> = None;
         let settings = &self.settings;
-        let mut note = |level: usize, r: &Result<crate::qp::SolveReport, SolveFailure>| match r {
+        // `retried`: a speculative solve whose failure only means the full path runs.
+        let mut note = |level: usize, r: &Result<crate::qp::SolveReport, SolveFailure>, retried: bool| match r {
             Ok(rep) => {
                 iterations += rep.iterations;
                 qps += 1;
@@ -317,29 +337,30 @@ impl WbcController {
                 if rep.status == clarabel::solver::SolverStatus::AlmostSolved {
                     almost = true;
                 }
-                if !status_usable(rep.status, settings) && failed.is_none() {
-                    failed = Some(format!("QP {level}: {}", status_name(rep.status)));
+                if !status_usable(rep.status, settings) && !retried {
+                    add_failure(&mut failed, format_args!("QP {level}: {}", status_name(rep.status)));
                 }
             }
-            Err(e) => {
-                if failed.is_none() {
-                    failed = Some(format!("QP {level}: {e:?}"));
-                }
-            }
+            Err(_) if retried => {}
+            Err(e) => add_failure(&mut failed, format_args!("QP {level}: {e:?}")),
         };
         let n = self.phys.n();
         match &mut self.problem {
             Problem::Weighted(w) => {
                 let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
-                note(0, &r);
+                note(0, &r, false);
                 if failed.is_none() {
                     self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
                 }
             }
             Problem::Hierarchical(h) => {
-                let r = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
-                if let Err(e) = r {
-                    failed.get_or_insert(format!("{e:?}"));
+                let end = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
+                match end {
+                    HqpEnd::Complete => {}
+                    HqpEnd::Truncated(_) => truncated = failed.take(),
+                    HqpEnd::Failed => {
+                        failed.get_or_insert_with(|| "hierarchy failed".to_string());
+                    }
                 }
                 if failed.is_none() {
                     self.solution.copy_from(h.solution());
@@ -354,7 +375,14 @@ impl WbcController {
             self.status.outcome = SolverOutcome::Failed;
             return Err(why);
         }
-        self.status.outcome = if almost { SolverOutcome::AlmostSolved } else { SolverOutcome::Solved };
+        self.status.outcome = if truncated.is_some() {
+            SolverOutcome::Truncated
+        } else if almost {
+            SolverOutcome::AlmostSolved
+        } else {
+            SolverOutcome::Solved
+        };
+        self.status.truncated = truncated;
 
         // Extract: tau = M_j vdot + h_j - J_c,j' f.
         for (k, j) in self.robot.model.joints().iter().enumerate() {
@@ -405,6 +433,7 @@ impl Controller for WbcController {
     fn control(&mut self, m: &Measurement<'_>, command: &EeCommand, tau: &mut [f64]) -> ControlStatus {
         let start = Instant::now();
         self.status.fallback = None;
+        self.status.truncated = None;
         let out = match self.run(m, command, tau) {
             Ok(s) => {
                 self.fallback_ticks = 0;
@@ -412,7 +441,7 @@ impl Controller for WbcController {
                 s
             }
             Err(why) => {
-                if self.status.outcome == SolverOutcome::Solved || self.status.outcome == SolverOutcome::AlmostSolved {
+                if matches!(self.status.outcome, SolverOutcome::Solved | SolverOutcome::AlmostSolved | SolverOutcome::Truncated) {
                     self.status.outcome = SolverOutcome::Failed;
                 }
                 if tau.len() == self.last_good.len() {

@@ -499,7 +499,14 @@ impl Hqp {
     }
 
     /// Solves every level; `active[k]` says whether task `k` takes part this tick (phase).
-    /// Calls `report(level, result)` for each level and stops at the first failure.
+    /// With `hqp.speculative_first_level` it first tries without the first level's QP (see
+    /// the setting). Calls `report(level, result, retried)` for each QP solved (`retried`:
+    /// a speculative solve that failed, after which the levels are solved as usual). A failure of the first level ends
+    /// the tick in [`HqpEnd::Failed`]. A failure below it, with `hqp.keep_levels_above` set,
+    /// drops that level's tasks for the tick and goes on with the levels below, which keep
+    /// the levels above the failed one at their optimum: the tick ends in
+    /// [`HqpEnd::Truncated`] naming the first failed level. Without the setting it ends in
+    /// [`HqpEnd::Failed`].
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
@@ -510,12 +517,48 @@ impl Hqp {
         task_rows: &TaskRows,
         weights: &[f64; N_TASKS],
         active: &[bool; N_TASKS],
-        mut report: impl FnMut(usize, &LevelResult),
-    ) -> Result<(), SolveFailure> {
+        mut report: impl FnMut(usize, &LevelResult, bool),
+    ) -> HqpEnd {
+        if s.hqp.speculative_first_level && self.levels.len() > 1 {
+            if let Some(end) = self.solve_levels(robot, s, tick, skid, task_rows, weights, active, true, &mut report) {
+                return end;
+            }
+        }
+        // Without speculation a pass always ends.
+        self.solve_levels(robot, s, tick, skid, task_rows, weights, active, false, &mut report).unwrap_or(HqpEnd::Failed)
+    }
+
+    /// One pass over the levels (see [`Hqp::solve`]). `speculative`: skip the first level,
+    /// holding its tasks' rows at their targets and the slacks at zero in the second; `None`
+    /// when that second level fails (the pass is to be redone without speculation).
+    /// `report`'s flag is true for a solve whose failure is no failure (the speculative one).
+    #[allow(clippy::too_many_arguments)]
+    fn solve_levels(
+        &mut self,
+        robot: &Robot,
+        s: &WbcSettings,
+        tick: &TickData,
+        skid: &Skid,
+        task_rows: &TaskRows,
+        weights: &[f64; N_TASKS],
+        active: &[bool; N_TASKS],
+        speculative: bool,
+        report: &mut impl FnMut(usize, &LevelResult, bool),
+    ) -> Option<HqpEnd> {
+        // Tasks of a failed level leave the tick: the levels below neither carry nor use them.
+        let mut active = *active;
+        let mut first_failed = None;
         for (li, level) in self.levels.iter_mut().enumerate() {
+            if li == 0 && speculative {
+                regularization_centre(robot, tick, &level.layout, &mut self.x_star);
+                self.slack.fill(0.0);
+                continue;
+            }
             // A level below the first whose tasks are all out of phase (the stow level in the
-            // manipulation phase) cannot change the optimum: skip its solve.
-            if li > 0 && level.tasks.iter().all(|k| !active[*k as usize] || weights[*k as usize] <= 0.0) {
+            // manipulation phase) cannot change the optimum: skip its solve (not the second
+            // level of a speculative pass, which holds the first level's rows).
+            let holds_first = speculative && li == 1;
+            if li > 0 && !holds_first && level.tasks.iter().all(|k| !active[*k as usize] || weights[*k as usize] <= 0.0) {
                 continue;
             }
             let qp = &mut level.qp;
@@ -555,10 +598,9 @@ impl Hqp {
             if li == 0 {
                 fill_physics(robot, s, tick, skid, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
                 let r = qp.solve();
-                report(0, &r);
-                let rep = r?;
-                if !status_usable(rep.status, s) {
-                    return Ok(());
+                report(0, &r, false);
+                if !r.is_ok_and(|rep| status_usable(rep.status, s)) {
+                    return Some(HqpEnd::Failed);
                 }
                 let sol = qp.solution();
                 self.x_star.as_mut_slice().copy_from_slice(&sol[..n_phys]);
@@ -599,6 +641,10 @@ impl Hqp {
                             target += v * self.x_star[c];
                             any |= v != 0.0;
                         }
+                        if holds_first {
+                            // The first level's optimum if its tasks can be met exactly.
+                            target = task_rows.b[tr];
+                        }
                     }
                     if any {
                         let eps = margin * (1.0 + target.abs());
@@ -612,15 +658,38 @@ impl Hqp {
                 }
             }
             let r = qp.solve();
-            report(li, &r);
-            let rep = r?;
-            if !status_usable(rep.status, s) {
-                return Ok(());
+            let usable = r.as_ref().is_ok_and(|rep| status_usable(rep.status, s));
+            report(li, &r, holds_first && !usable);
+            if !usable && holds_first {
+                return None;
+            }
+            if !usable {
+                if !s.hqp.keep_levels_above {
+                    return Some(HqpEnd::Failed);
+                }
+                // `x_star` still holds the optimum of the levels above, where the physics and
+                // every hard constraint hold; the levels below start from it.
+                first_failed.get_or_insert(li);
+                for &kind in &level.tasks {
+                    active[kind as usize] = false;
+                }
+                continue;
             }
             self.x_star.as_mut_slice().copy_from_slice(qp.solution());
         }
-        Ok(())
+        Some(first_failed.map_or(HqpEnd::Complete, HqpEnd::Truncated))
     }
+}
+
+/// How far one tick's hierarchy got.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HqpEnd {
+    /// Every level solved.
+    Complete,
+    /// This level (below the first) failed, and the levels below it were solved without it.
+    Truncated(usize),
+    /// No usable solution.
+    Failed,
 }
 
 /// The centre of the Tikhonov term: zero accelerations and an even share of the robot's weight

@@ -482,6 +482,24 @@ pub struct HqpSettings {
     /// 0.05). In the hierarchy a task whose scale is 0 is left out of its level: strict
     /// priority ignores weights, so a task only joins when its phase gives it a say.
     pub activation_min: f64,
+    /// When a level below the first fails (`InsufficientProgress`, the iteration or time
+    /// limit, ...), drop that level's tasks for the tick and go on with the levels below,
+    /// rather than give the fallback (default false). The levels below then keep the levels
+    /// above the failed one at their optimum, and the physics and every limit bind as
+    /// always; only the failed level's tasks are left out of the tick, and the status says
+    /// `Truncated` and names the level. Measured: on `random_around` (200 trials, seed 0,
+    /// decimation 4) it replaced the only 2 fallback ticks and changed no metric (d_theta
+    /// 0.338 against 0.339 rad); in the closed-loop half turn with skid steering it replaced
+    /// 5 fallback ticks by 10 truncated ones and the robot fell at 1.8 s, where with the
+    /// fallback it completes the turn. So the fallback stays the default.
+    pub keep_levels_above: bool,
+    /// Skip the first level's QP when its tasks can be met exactly (default false): the second
+    /// level is solved with the first level's task rows held in their band around their
+    /// targets and the joint-limit slacks at zero, which is the first level's optimum when
+    /// that is feasible (a residual of zero and no slack). Only when that second level fails
+    /// are the first level and the second solved as usual. One QP less per tick in most
+    /// ticks.
+    pub speculative_first_level: bool,
 }
 
 impl Default for HqpSettings {
@@ -495,6 +513,8 @@ impl Default for HqpSettings {
                 level(&["posture", "contact_force", "torque"]),
             ],
             activation_min: 0.05,
+            keep_levels_above: false,
+            speculative_first_level: false,
         }
     }
 }

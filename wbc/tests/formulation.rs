@@ -388,6 +388,82 @@ fn a_solver_that_stops_early_gives_the_fallback_and_says_so() {
     }
 }
 
+/// One tick of `solved_tick`'s problem that may fail: the controller, torques and status.
+fn any_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, ControlStatus) {
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
+    let target = SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, -0.03, 0.04));
+    let mut tau = vec![0.0; 22];
+    let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref }, &mut tau);
+    (ctrl, tau, status)
+}
+
+#[test]
+fn a_failed_lower_level_keeps_the_optimum_of_the_levels_above() {
+    // eps_ref where D = 1/2, so that all four levels solve. An iteration limit that fails one
+    // level between the first and the last and no other (searched upward from the limits at
+    // which the first level fails; measured: 12, the stow level).
+    let eps = 1.3;
+    let mut defaults = WbcSettings::default();
+    defaults.hqp.keep_levels_above = true;
+    let last_level = defaults.hqp.levels.len() - 1;
+    let mut found = None;
+    for max_iter in 2..=50 {
+        let mut s = defaults.clone();
+        s.solver.max_iter = max_iter;
+        let (ctrl, tau, status) = any_tick(Mode::Hierarchical, s, eps);
+        let outcome = ctrl.status().outcome;
+        let why = ctrl.status().truncated.clone().unwrap_or_default();
+        let one_middle = (1..last_level).any(|l| why == format!("QP {l}: MaxIterations"));
+        if outcome == SolverOutcome::Truncated && one_middle {
+            found = Some((max_iter, ctrl, tau, status));
+            break;
+        }
+        assert!(matches!(outcome, SolverOutcome::Failed | SolverOutcome::Truncated), "max_iter {max_iter}: {outcome:?} before a single middle level failed");
+    }
+    let (max_iter, ctrl, tau, status) = found.expect("no iteration limit truncates the hierarchy");
+    assert_eq!(status, ControlStatus::Ok);
+    let why = ctrl.status().truncated.clone().unwrap();
+    eprintln!("max_iter {max_iter}: truncated, {why}; {} QPs", ctrl.status().qps);
+    assert!(why.contains("MaxIterations"), "{why}");
+    let level: usize = why.strip_prefix("QP ").and_then(|r| r.split(':').next()).and_then(|n| n.parse().ok()).unwrap();
+    assert!(level >= 1, "{why}");
+    // The levels above the failed one are at the optimum of the hierarchy made of them alone.
+    let mut above = defaults.clone();
+    above.solver.max_iter = max_iter;
+    above.hqp.levels.truncate(level);
+    let (reference, _, status_ref) = any_tick(Mode::Hierarchical, above.clone(), eps);
+    assert_eq!(status_ref, ControlStatus::Ok, "{:?}", reference.status());
+    assert!(matches!(reference.status().outcome, SolverOutcome::Solved | SolverOutcome::AlmostSolved), "{:?}", reference.status());
+    for names in &above.hqp.levels {
+        let kinds: Vec<TaskKind> = names.iter().filter_map(|n| TaskKind::from_name(n)).collect();
+        let (o, o_ref) = (objective(&ctrl, &kinds), objective(&reference, &kinds));
+        assert!((o - o_ref).abs() <= 1e-3 * (1.0 + o_ref), "level {names:?}: {o_ref} alone, {o} in the truncated tick");
+    }
+    // The regularisation level below the failed one was solved: its objective is below that
+    // of the levels above alone, whose optimum is feasible for it (measured: 120.29 against
+    // 120.78; the levels above leave it two degrees of freedom).
+    let last = [TaskKind::Posture, TaskKind::ContactForce, TaskKind::Torque];
+    let (o, o_ref) = (objective(&ctrl, &last), objective(&reference, &last));
+    assert!(o < (1.0 - 1e-3) * o_ref, "regularisation {o_ref} without the levels below, {o} in the truncated tick");
+    // And they keep the physics: the equations of motion against RNEA.
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
+    assert!(eom_residual(&robot, &ctrl, &tau, &q, &v) < 1e-6);
+    // Without `keep_levels_above` the same tick gives the fallback and names the failure.
+    let mut strict = defaults;
+    strict.solver.max_iter = max_iter;
+    strict.hqp.keep_levels_above = false;
+    let (ctrl, _, status) = any_tick(Mode::Hierarchical, strict, eps);
+    assert!(matches!(&status, ControlStatus::Fallback(w) if w.contains("MaxIterations")), "{status:?}");
+    assert_eq!(ctrl.status().outcome, SolverOutcome::Failed);
+}
+
 #[test]
 fn an_unreachable_target_far_away_still_gives_finite_torques_in_limits() {
     let robot = Robot::wqm().unwrap();
@@ -479,3 +555,4 @@ fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_erro
     let moved: Vec<usize> = (0..a.nrows()).filter(|&r| (&a * &hip)[r].abs() > 1e-9).collect();
     assert!(!moved.is_empty() && moved.iter().all(|&r| r / 2 == moved[0] / 2), "rows moved: {moved:?}");
 }
+
