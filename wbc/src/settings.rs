@@ -497,8 +497,10 @@ pub struct HqpSettings {
     /// level is solved with the first level's task rows held in their band around their
     /// targets and the joint-limit slacks at zero, which is the first level's optimum when
     /// that is feasible (a residual of zero and no slack). Only when that second level fails
-    /// are the first level and the second solved as usual. One QP less per tick in most
-    /// ticks.
+    /// are the first level and the second solved as usual. Measured on the bench's standing
+    /// tick: 2 QPs and 26.4 iterations per tick instead of 3 and 36.4. Not the default: in
+    /// the closed-loop tests with skid steering in the hierarchy (not its default) it gave
+    /// the quarter turn one fallback tick and the half turn a fall at 1.7 s.
     pub speculative_first_level: bool,
 }
 

@@ -303,6 +303,14 @@ fn objective(ctrl: &WbcController, kinds: &[TaskKind]) -> f64 {
         .sum()
 }
 
+/// The norm of the band that `levels` levels below keep a task's rows in: relative 1e-4 of
+/// each row's target per level (`CARRY_MARGIN` in the formulation).
+fn band(ctrl: &WbcController, kind: TaskKind, levels: usize) -> f64 {
+    let rows = ctrl.task_rows();
+    let r = rows.range[kind as usize].clone();
+    rows.b.rows(r.start, r.len()).iter().map(|b| (levels as f64 * 1e-4 * (1.0 + b.abs())).powi(2)).sum::<f64>().sqrt()
+}
+
 #[test]
 fn in_the_hqp_a_conflicting_lower_level_never_changes_the_optimum_of_the_levels_above() {
     // eps_ref where D = 1/2: the EE task and the arm stow task are both active, and they
@@ -317,7 +325,9 @@ fn in_the_hqp_a_conflicting_lower_level_never_changes_the_optimum_of_the_levels_
     let o_more = objective(&more, &level2);
     let t_base = base.status().residual(TaskKind::TrunkPosture);
     let t_more = more.status().residual(TaskKind::TrunkPosture);
-    assert!((t_more - t_base).abs() <= 1e-3, "trunk level changed: {t_base} -> {t_more}");
+    // Up to the band each level below keeps the rows above in (relative 1e-4 per level).
+    let allowed = band(&more, TaskKind::TrunkPosture, 3);
+    assert!((t_more - t_base).abs() <= allowed, "trunk level changed: {t_base} -> {t_more} (band {allowed})");
     assert!((o_more - o_base).abs() <= 1e-3 * (1.0 + o_base), "second level changed: {o_base} -> {o_more}");
     // The lower level did act: the stow residual went down.
     let s_base = base.status().residual(TaskKind::ArmStow);
@@ -462,6 +472,49 @@ fn a_failed_lower_level_keeps_the_optimum_of_the_levels_above() {
     let (ctrl, _, status) = any_tick(Mode::Hierarchical, strict, eps);
     assert!(matches!(&status, ControlStatus::Fallback(w) if w.contains("MaxIterations")), "{status:?}");
     assert_eq!(ctrl.status().outcome, SolverOutcome::Failed);
+}
+
+#[test]
+fn skipping_the_first_level_when_its_tasks_are_met_exactly_keeps_the_optimum_of_every_level() {
+    let eps = 1.3;
+    let mut full = WbcSettings::default();
+    full.hqp.speculative_first_level = false;
+    let mut skip = full.clone();
+    skip.hqp.speculative_first_level = true;
+    let (robot, spec, tau, q, v) = solved_tick(Mode::Hierarchical, skip, eps);
+    let (.., plain, _, _, _) = solved_tick(Mode::Hierarchical, full.clone(), eps);
+    assert_eq!(spec.status().qps + 1, plain.status().qps, "{:?} {:?}", spec.status(), plain.status());
+    // Every level's objective as in the full hierarchy (the first level's rows to the band).
+    for names in &full.hqp.levels {
+        let kinds: Vec<TaskKind> = names.iter().filter_map(|n| TaskKind::from_name(n)).collect();
+        let (o, o_ref) = (objective(&spec, &kinds), objective(&plain, &kinds));
+        assert!((o - o_ref).abs() <= 1e-3 * (1.0 + o_ref), "level {names:?}: {o_ref} in full, {o} skipping the first");
+    }
+    let allowed = band(&spec, TaskKind::TrunkPosture, 3);
+    assert!(spec.status().residual(TaskKind::TrunkPosture) <= allowed, "{:?} (band {allowed})", spec.status());
+    assert!(eom_residual(&robot, &spec, &tau, &q, &v) < 1e-6);
+}
+
+#[test]
+fn a_first_level_that_cannot_be_met_exactly_is_solved_after_all() {
+    // A trunk posture task asking for far more angular acceleration than the torques give.
+    let mut s = WbcSettings::default();
+    s.trunk.kp_rot = 1e6;
+    s.trunk.kd_rot = 1e5;
+    s.hqp.speculative_first_level = true;
+    let mut full = s.clone();
+    full.hqp.speculative_first_level = false;
+    let (_, spec, tau, ..) = solved_tick(Mode::Hierarchical, s, 1.3);
+    let (_, plain, tau_plain, ..) = solved_tick(Mode::Hierarchical, full, 1.3);
+    assert!(plain.status().residual(TaskKind::TrunkPosture) > 1.0, "{:?}", plain.status());
+    // The speculative solve failed and counts as a QP, not as a failure; the rest is the
+    // full hierarchy (to 1e-9: the second level's solver ran once more on other data).
+    assert_eq!(spec.status().qps, plain.status().qps + 1);
+    assert!(matches!(spec.status().outcome, SolverOutcome::Solved | SolverOutcome::AlmostSolved));
+    assert!((spec.solution() - plain.solution()).amax() <= 1e-9 * (1.0 + plain.solution().amax()));
+    for (a, b) in tau.iter().zip(&tau_plain) {
+        assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+    }
 }
 
 #[test]
