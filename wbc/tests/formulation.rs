@@ -104,7 +104,8 @@ fn the_wheel_spin_column_carries_the_longitudinal_motion() {
     }
 }
 
-fn solved_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+/// One tick at `state` toward a target 7 cm from the EE: the controller, torques and status.
+fn any_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, ControlStatus) {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
     let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
@@ -115,7 +116,15 @@ fn solved_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (Robot, WbcCo
     let target = SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, -0.03, 0.04));
     let mut tau = vec![0.0; 22];
     let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref }, &mut tau);
+    (ctrl, tau, status)
+}
+
+/// [`any_tick`] that must succeed, with the robot and the state.
+fn solved_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+    let (ctrl, tau, status) = any_tick(mode, settings, eps_ref);
     assert_eq!(status, ControlStatus::Ok, "{:?}", ctrl.status());
+    let robot = Robot::wqm().unwrap();
+    let (q, v) = state(&robot);
     (robot, ctrl, tau, q, v)
 }
 
@@ -396,21 +405,6 @@ fn a_solver_that_stops_early_gives_the_fallback_and_says_so() {
         let status = fallback_is_safe(mode, &q, &v, s.clone());
         assert!(matches!(&status, ControlStatus::Fallback(why) if why.contains("MaxIterations")), "{mode:?}: {status:?}");
     }
-}
-
-/// One tick of `solved_tick`'s problem that may fail: the controller, torques and status.
-fn any_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, ControlStatus) {
-    let robot = Robot::wqm().unwrap();
-    let (q, v) = state(&robot);
-    let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
-    let contact = [true; 4];
-    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
-    ctrl.reset(&m);
-    let ee = placements(&robot, &q).o_m_f[robot.ids.ee_frame];
-    let target = SE3::new(ee.rotation, ee.translation + Vector3::new(0.05, -0.03, 0.04));
-    let mut tau = vec![0.0; 22];
-    let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref }, &mut tau);
-    (ctrl, tau, status)
 }
 
 #[test]
