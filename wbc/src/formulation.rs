@@ -502,11 +502,11 @@ impl Hqp {
     /// With `hqp.speculative_first_level` it first tries without the first level's QP (see
     /// the setting). Calls `report(level, result, retried)` for each QP solved (`retried`:
     /// a speculative solve that failed, after which the levels are solved as usual). A
-    /// failure of the first level ends the tick in [`HqpEnd::Failed`]. A failure below it, with `hqp.keep_levels_above` set,
-    /// drops that level's tasks for the tick and goes on with the levels below, which keep
-    /// the levels above the failed one at their optimum: the tick ends in
-    /// [`HqpEnd::Truncated`] naming the first failed level. Without the setting it ends in
-    /// [`HqpEnd::Failed`].
+    /// failure of the first level ends the tick in [`HqpEnd::Failed`]. A failure below it,
+    /// with `hqp.keep_levels_above` set, drops that level's tasks for the tick and goes on
+    /// with the levels below, which keep the levels above the failed one at their optimum:
+    /// the tick ends in [`HqpEnd::Truncated`] naming the first failed level. Without the
+    /// setting it ends in [`HqpEnd::Failed`].
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
