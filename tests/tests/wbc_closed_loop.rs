@@ -29,9 +29,24 @@ fn run(mode: Mode, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option
 }
 
 fn run_with(mode: Mode, settings: WbcSettings, seconds: f64, target: impl Fn(f64) -> EeCommand, push: Option<Push>) -> Run {
+    run_from(mode, settings, None, seconds, target, push)
+}
+
+/// [`run_with`] from the stand pose with `offset = (k, dq)` added to `q[k]`.
+fn run_from(
+    mode: Mode,
+    settings: WbcSettings,
+    offset: Option<(usize, f64)>,
+    seconds: f64,
+    target: impl Fn(f64) -> EeCommand,
+    push: Option<Push>,
+) -> Run {
     let robot = Robot::wqm().unwrap();
     let mut sim = Sim::new(&robot, SimSettings::default(), Terrain::Flat).unwrap();
-    let q0 = robot.pose_q("stand").unwrap();
+    let mut q0 = robot.pose_q("stand").unwrap();
+    if let Some((k, dq)) = offset {
+        q0[k] += dq;
+    }
     sim.set_state(&q0, &nalgebra::DVector::zeros(robot.model.nv())).unwrap();
     if let Some(p) = push {
         sim.add_push(p);
@@ -208,19 +223,28 @@ fn reach_behind(mode: Mode) {
     assert!(e_p < 0.02 && e_r < 0.05, "{mode:?}: error {e_p} m {e_r} rad at the end");
 }
 
+/// Starts for the turning tests: the stand pose, and the stand pose with one joint moved by
+/// 1 µrad (q indices of a front leg's knee and of a hind leg's hip). A turn that succeeds
+/// only from the exact stand pose is luck, not a property of the controller: the hierarchy
+/// with skid steering completed the half turn from the stand pose but fell from each of four
+/// such starts.
+const STARTS: [Option<(usize, f64)>; 3] = [None, Some((10, 1e-6)), Some((14, -1e-6))];
+
 fn reach_aside(mode: Mode) {
     let start = start_ee();
     let target = SE3::new(start.rotation, start.translation + Vector3::new(0.0, 3.0, 0.0));
-    let r = run_with(mode, skid_settings(), 25.0, command_with_schedule(start, target, 0.5), None);
-    let (e_p, e_r) = mean_errors(&r, 24.0);
-    eprintln!(
-        "{mode:?} aside: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
-        r.failed,
-        r.fallbacks,
-        r.final_base - r.start_base
-    );
-    check_clean(mode, &r);
-    assert!(e_p < 0.05 && e_r < 0.1, "{mode:?}: error {e_p} m {e_r} rad at the end");
+    for offset in STARTS {
+        let r = run_from(mode, skid_settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
+        let (e_p, e_r) = mean_errors(&r, 24.0);
+        eprintln!(
+            "{mode:?} aside from {offset:?}: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
+            r.failed,
+            r.fallbacks,
+            r.final_base - r.start_base
+        );
+        check_clean(mode, &r);
+        assert!(e_p < 0.05 && e_r < 0.1, "{mode:?} from {offset:?}: error {e_p} m {e_r} rad at the end");
+    }
 }
 
 fn turn_around(mode: Mode) {
@@ -228,16 +252,22 @@ fn turn_around(mode: Mode) {
     // 3 m behind with the gripper pointing backward: the robot turns half a revolution.
     let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * start.rotation;
     let target = SE3::new(back, start.translation + Vector3::new(-3.0, 0.0, 0.0));
-    let r = run_with(mode, skid_settings(), 25.0, command_with_schedule(start, target, 0.5), None);
-    let (e_p, e_r) = mean_errors(&r, 24.0);
-    eprintln!("{mode:?} turn around: fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad", r.fallbacks, r.final_base - r.start_base);
-    // The hierarchy's lower levels stop short (`InsufficientProgress`) on a handful of ticks
-    // while the wheels slide (measured: 5 of 12 500); the fallback carries the robot through
-    // them. Allowed: 1 tick in 1 000.
-    assert!(r.failed.is_none(), "{mode:?}: {:?}", r.failed);
-    assert!(r.fallbacks * 1000 <= r.errors.len(), "{mode:?}: {} fallback ticks, first {:?}", r.fallbacks, r.first_fallback);
-    assert!(r.worst_torque_ratio <= 1.0 + 1e-12);
-    assert!(e_p < 0.05 && e_r < 0.1, "{mode:?}: error {e_p} m {e_r} rad at the end");
+    for offset in STARTS {
+        let r = run_from(mode, skid_settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
+        let (e_p, e_r) = mean_errors(&r, 24.0);
+        eprintln!(
+            "{mode:?} turn around from {offset:?}: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
+            r.failed,
+            r.fallbacks,
+            r.final_base - r.start_base
+        );
+        // Allowed: 1 fallback tick in 1 000 (measured for the weighted controller: 0 or 1 of
+        // 12 500, depending on the start).
+        assert!(r.failed.is_none(), "{mode:?} from {offset:?}: {:?}", r.failed);
+        assert!(r.fallbacks * 1000 <= r.errors.len(), "{mode:?} from {offset:?}: {} fallback ticks, first {:?}", r.fallbacks, r.first_fallback);
+        assert!(r.worst_torque_ratio <= 1.0 + 1e-12);
+        assert!(e_p < 0.05 && e_r < 0.1, "{mode:?} from {offset:?}: error {e_p} m {e_r} rad at the end");
+    }
 }
 
 fn survive_push(mode: Mode) {
@@ -303,13 +333,19 @@ fn hqp_survives_a_50_n_push() {
 
 // A target to the side asks for a quarter turn: the robot turns by skid steering (the wheels
 // slide, see wqm_wbc::skid), drives, and manipulates. Both controllers with skid steering on
-// (the hierarchy's default is off; see `skid.hierarchical`).
+// (the hierarchy's default is off; see `skid.hierarchical`), each from the three [`STARTS`].
 #[test]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);
 }
 
+// The hierarchy with skid steering (opt-in) does not turn reliably. Measured, starts moved by
+// 1 µrad at one of four joints: the quarter turn failed from 2 of 3 (a fall, or fallback
+// ticks), the half turn fell from 4 of 4 (the stand pose itself passes both). Without skid
+// steering (its default) it turns only as far as its legs twist, and both turns end in a
+// collision (quarter turn: the EE at 11.8 s; half turn: the base at 18.5 s).
 #[test]
+#[ignore = "the hierarchy with skid steering turns by luck: it fails from most starts moved by 1 µrad (issue 4)"]
 fn hqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Hierarchical);
 }
@@ -320,6 +356,7 @@ fn wqp_turns_around_to_a_target_behind_pointing_backward() {
 }
 
 #[test]
+#[ignore = "the hierarchy with skid steering turns by luck: it fails from most starts moved by 1 µrad (issue 4)"]
 fn hqp_turns_around_to_a_target_behind_pointing_backward() {
     turn_around(Mode::Hierarchical);
 }

@@ -1,7 +1,8 @@
 //! One control tick of the whole-body controllers (model update, references, formulation,
 //! Clarabel solve(s), torque extraction) on the wqm with four wheel contacts, for the weighted
 //! and the hierarchical QP, updating the fixed-pattern Clarabel problems in place (default) or
-//! rebuilding them every tick, and a weighted tick whose wheels slide (skid steering). Run:
+//! rebuilding them every tick, a hierarchy that solves its first level's QP every tick
+//! (`hqp.speculative_first_level` off), and a weighted tick whose wheels slide (skid steering). Run:
 //! `cargo bench -p wqm-wbc --bench wbc_tick`.
 //!
 //! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
@@ -26,6 +27,7 @@ fn benches(c: &mut Criterion) {
     for (name, mode, rebuild, levels, command) in [
         ("wqp", Mode::Weighted, false, None, command),
         ("hqp", Mode::Hierarchical, false, None, command),
+        ("hqp_full_first_level", Mode::Hierarchical, false, None, command),
         ("wqp_rebuild", Mode::Weighted, true, None, command),
         ("hqp_rebuild", Mode::Hierarchical, true, None, command),
         // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
@@ -49,6 +51,7 @@ fn benches(c: &mut Criterion) {
             s.hqp.levels = levels.iter().map(|l: &Vec<&str>| l.iter().map(|n| n.to_string()).collect()).collect();
         }
         s.solver.rebuild_each_tick = rebuild;
+        s.hqp.speculative_first_level = name != "hqp_full_first_level";
         let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
         let mut k = 0u64;

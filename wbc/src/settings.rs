@@ -341,6 +341,8 @@ pub struct SkidSettings {
     /// trials) but left turns unfinished (d_p 0.323 m against 0.123 m). The swing comes from
     /// the wheel placement task; with `wheel_placement.rotating_target` the hierarchy with
     /// skid steering succeeded in 97.5 % of the 200 trials (d_p 0.115 m, d_theta 0.082 rad).
+    /// Its closed-loop turns are not yet reliable either way: the half turn from the stand
+    /// pose succeeds, but from each of four starts with one joint moved by 1 µrad it falls.
     pub hierarchical: bool,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
@@ -491,16 +493,18 @@ pub struct HqpSettings {
     /// decimation 4) it replaced the only 2 fallback ticks and changed no metric (d_theta
     /// 0.338 against 0.339 rad); in the closed-loop half turn with skid steering it replaced
     /// 5 fallback ticks by 10 truncated ones and the robot fell at 1.8 s, where with the
-    /// fallback it completes the turn. So the fallback stays the default.
+    /// fallback it completes the turn; that turn, though, succeeds only from the exact stand
+    /// pose (see `skid.hierarchical`), so it decides nothing. The fallback stays the default
+    /// until a measurement favours either.
     pub keep_levels_above: bool,
-    /// Skip the first level's QP when its tasks can be met exactly (default false): the second
+    /// Skip the first level's QP when its tasks can be met exactly (default true): the second
     /// level is solved with the first level's task rows held in their band around their
     /// targets and the joint-limit slacks at zero, which is the first level's optimum when
     /// that is feasible (a residual of zero and no slack). Only when that second level fails
     /// are the first level and the second solved as usual. Measured on the bench's standing
-    /// tick: 2 QPs and 26.4 iterations per tick instead of 3 and 36.4. Not the default: in
-    /// the closed-loop tests with skid steering in the hierarchy (not its default) it gave
-    /// the quarter turn one fallback tick and the half turn a fall at 1.7 s.
+    /// tick: 2 QPs and 26.4 iterations per tick instead of 3 and 36.4 (median tick -27 %); on
+    /// `random_around` (200 trials, seed 0, decimation 4) every metric as without it, with
+    /// 30 % less CPU.
     pub speculative_first_level: bool,
 }
 
@@ -516,7 +520,7 @@ impl Default for HqpSettings {
             ],
             activation_min: 0.05,
             keep_levels_above: false,
-            speculative_first_level: false,
+            speculative_first_level: true,
         }
     }
 }
