@@ -224,10 +224,10 @@ fn reach_behind(mode: Mode) {
 }
 
 /// Starts for the turning tests: the stand pose, and the stand pose with one joint moved by
-/// 1 µrad (q indices of a front leg's knee and of a hind leg's hip). A turn that succeeds
-/// only from the exact stand pose is luck, not a property of the controller: the hierarchy
-/// with skid steering completed the half turn from the stand pose but fell from each of four
-/// such starts.
+/// 1 µrad (q indices of the left front and left hind wheel angles). A turn that succeeds only
+/// from the exact stand pose is luck, not a property of the controller: the hierarchy with
+/// skid steering completed the half turn from the stand pose but fell from each of four such
+/// starts (these two wheels and the two hind hips' flexion).
 const STARTS: [Option<(usize, f64)>; 3] = [None, Some((10, 1e-6)), Some((14, -1e-6))];
 
 fn reach_aside(mode: Mode) {
