@@ -340,11 +340,14 @@ fn hqp_survives_a_50_n_push() {
 // q[20], q[26]): 5 of 8 succeed on the published Rapier 0.36.1, 2 of 8 on the vendored
 // one with the sparse mass matrix (the same arithmetic, trajectories equal to 1e-14 over 3 s
 // when they do not branch). Every failure is the same: the robot faces the target (stance
-// yaw 1.40 rad) while the target's orientation asks for the gripper along +x. The EE task then
-// twists the arm about 80 degrees, and the legs go to their joint limits (a knee at its upper
-// 2.09 rad, another near its straight 0) until one collapses and the base hits the ground at
-// 10.9-11.5 s. The successful runs end at the target (4-5 mm, below 0.005 rad) with the arm at
-// j1 = -2.7 rad.
+// yaw 1.40 rad) while the target's orientation asks for the gripper along +x, so the arm
+// twists about 80 degrees to reach it. Traced from the stand pose: from D = 0.3 the two right
+// wheels carry only their 10 N force floor and the left ones the whole weight, so the robot
+// stands on the edge of its support polygon for about a second while the arm reaches, until a
+// left leg gives way (its knee past straight) and the base hits the ground at 10.9-11.5 s.
+// Nothing in the weighted QP keeps the centre of mass away from that edge (a larger force
+// floor or force regularisation makes it worse). The successful runs end at the target (4-5
+// mm, below 0.005 rad) with the arm at j1 = -2.7 rad.
 #[test]
 #[ignore = "the weighted controller's quarter turn succeeds from 2 of 8 starts moved by 1 µrad (issue 4)"]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
