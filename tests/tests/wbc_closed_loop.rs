@@ -335,21 +335,18 @@ fn hqp_survives_a_50_n_push() {
 // slide, see wqm_wbc::skid), drives, and manipulates. Both controllers with skid steering on
 // (the hierarchy's default is off; see `skid.hierarchical`), each from the three [`STARTS`].
 //
-// The weighted controller completes it from some starts only. Measured from eight starts (the
-// stand pose and seven with one joint moved by 1 µrad: q[8], q[10], q[12], q[14], q[16],
-// q[20], q[26]): 5 of 8 succeed on the published Rapier 0.36.1, 2 of 8 on the vendored
-// one with the sparse mass matrix (the same arithmetic, trajectories equal to 1e-14 over 3 s
-// when they do not branch). Every failure is the same: the robot faces the target (stance
-// yaw 1.40 rad) while the target's orientation asks for the gripper along +x, so the arm
-// twists about 80 degrees to reach it. Traced from the stand pose: from D = 0.3 the two right
-// wheels carry only their 10 N force floor and the left ones the whole weight, so the robot
-// stands on the edge of its support polygon for about a second while the arm reaches, until a
-// left leg gives way (its knee past straight) and the base hits the ground at 10.9-11.5 s.
-// Nothing in the weighted QP keeps the centre of mass away from that edge (a larger force
-// floor or force regularisation makes it worse). The successful runs end at the target (4-5
-// mm, below 0.005 rad) with the arm at j1 = -2.7 rad.
+// With `wheel_placement.weight` at its old 5 the weighted controller completed it from some
+// starts only. Measured from eight starts (the stand pose and seven with one joint moved by
+// 1 µrad: q[8], q[10], q[12], q[14], q[16], q[20], q[26]): 5 of 8 on the published Rapier
+// 0.36.1, 2 of 8 on the vendored one with the sparse mass matrix (the same arithmetic,
+// trajectories equal to 1e-14 over 3 s when they do not branch). Every failure was the same:
+// facing the target with the gripper asked along +x, the arm twists about 80 degrees; from
+// D = 0.3 the two right wheels carried only their 10 N force floor and the left ones the whole
+// weight (the left hips abducted to -0.9 rad), until a left leg gave way and the base hit the
+// ground at 10.9-11.5 s. With the weight at 10 (the default now) this turn and the half turn
+// succeed from the stand pose and from q[10], q[14], q[12] moved (6-7 mm, 0.008-0.012 rad at
+// the end of this one).
 #[test]
-#[ignore = "the weighted controller's quarter turn succeeds from 2 of 8 starts moved by 1 µrad (issue 4)"]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);
 }

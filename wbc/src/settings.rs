@@ -249,7 +249,11 @@ pub struct WheelPlacementSettings {
     pub kp: f64,
     /// Damping, 1/s (default 14).
     pub kd: f64,
-    /// Weight in the weighted QP (default 5).
+    /// Weight in the weighted QP, and within its level of the hierarchy (default 10). It also
+    /// keeps the support polygon from skewing. At 5 the weighted controller's quarter turn (3 m
+    /// to the side, the gripper along +x) fell from 6 of 8 starts moved by 1 µrad: the robot
+    /// stood on its left wheels while the arm reached. At 10 it succeeds from each start tried,
+    /// and so does the half turn. At 20 the half turn fell.
     pub weight: f64,
     /// The target turns with the trunk (default false). With true the PD acts on the wheel's
     /// position in the trunk's frame: its velocity error is `w x T - v_rel` and the target's
@@ -269,7 +273,7 @@ pub struct WheelPlacementSettings {
 
 impl Default for WheelPlacementSettings {
     fn default() -> Self {
-        Self { kp: 50.0, kd: 14.0, weight: 5.0, rotating_target: false }
+        Self { kp: 50.0, kd: 14.0, weight: 10.0, rotating_target: false }
     }
 }
 

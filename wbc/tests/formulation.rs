@@ -415,6 +415,9 @@ fn a_failed_lower_level_keeps_the_optimum_of_the_levels_above() {
     let eps = 1.3;
     let mut defaults = WbcSettings::default();
     defaults.hqp.keep_levels_above = true;
+    // The search below was calibrated on this problem with the wheel placement weight it had
+    // then; with the default 10 the hierarchy is AlmostSolved at the limit 12.
+    defaults.wheel_placement.weight = 5.0;
     let last_level = defaults.hqp.levels.len() - 1;
     let mut found = None;
     for max_iter in 2..=50 {
