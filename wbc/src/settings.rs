@@ -251,8 +251,9 @@ pub struct WheelPlacementSettings {
     pub kd: f64,
     /// Weight in the weighted QP, and within its level of the hierarchy (default 10). It also
     /// keeps the support polygon from skewing. At 5 the weighted controller's quarter turn (3 m
-    /// to the side, the gripper along +x) fell from 6 of 8 starts moved by 1 µrad: the robot
-    /// stood on its left wheels while the arm reached. At 10 it succeeds from each start tried,
+    /// to the side, the gripper along +x) fell from 6 of 8 starts (the stand pose and seven
+    /// with one joint moved by 1 µrad): the robot stood on its left wheels while the arm
+    /// reached. At 10 it succeeds from each start tried,
     /// and so does the half turn. At 20 the half turn fell.
     pub weight: f64,
     /// The target turns with the trunk (default false). With true the PD acts on the wheel's
