@@ -23,7 +23,7 @@ fn main() {
         };
         let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
-        let (mut iterations, mut qps, mut solve) = (0u64, 0usize, 0.0);
+        let (mut iterations, mut qps, mut direct, mut solve) = (0u64, 0usize, 0usize, 0.0);
         let mut ticks = Vec::new();
         for k in 1..=2000u64 {
             common::sway(k, &q0, &mut q, &mut v);
@@ -34,6 +34,7 @@ fn main() {
             if k > 200 {
                 iterations += st.iterations as u64;
                 qps += st.qps;
+                direct += st.direct_qps;
                 solve += st.solve_time_s;
                 ticks.push(st.tick_time_s);
             }
@@ -42,8 +43,9 @@ fn main() {
         let mean = ticks.iter().sum::<f64>() / n;
         ticks.sort_by(f64::total_cmp);
         println!(
-            "{mode:?}: {:.2} QPs and {:.2} iterations per tick, solve {:.0} us, tick {:.0} us mean, {:.0} us median, {:.0} us max",
+            "{mode:?}: {:.2} QPs ({:.2} direct) and {:.2} iterations per tick, solve {:.0} us, tick {:.0} us mean, {:.0} us median, {:.0} us max",
             qps as f64 / n,
+            direct as f64 / n,
             iterations as f64 / n,
             solve / n * 1e6,
             mean * 1e6,

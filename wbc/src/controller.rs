@@ -53,6 +53,8 @@ pub struct WbcStatus {
     pub iterations: u32,
     /// Number of QPs solved this tick.
     pub qps: usize,
+    /// Of those, the QPs solved directly, no inequality binding (`solver.direct_first`).
+    pub direct_qps: usize,
     /// Wall time of the solves, s (formulation excluded).
     pub solve_time_s: f64,
     /// Wall time of the whole tick, s.
@@ -80,6 +82,7 @@ impl Default for WbcStatus {
             solver_status: "Unsolved",
             iterations: 0,
             qps: 0,
+            direct_qps: 0,
             solve_time_s: 0.0,
             tick_time_s: 0.0,
             phase_d: 0.0,
@@ -321,6 +324,7 @@ impl WbcController {
         // Solve.
         let mut iterations = 0;
         let mut qps = 0;
+        let mut direct_qps = 0;
         let mut solve_time = 0.0;
         let mut last_status = clarabel::solver::SolverStatus::Unsolved;
         let mut almost = false;
@@ -332,6 +336,7 @@ impl WbcController {
             Ok(rep) => {
                 iterations += rep.iterations;
                 qps += 1;
+                direct_qps += usize::from(rep.direct);
                 solve_time += rep.time_s;
                 last_status = rep.status;
                 if rep.status == clarabel::solver::SolverStatus::AlmostSolved {
@@ -369,6 +374,7 @@ impl WbcController {
         }
         self.status.iterations = iterations;
         self.status.qps = qps;
+        self.status.direct_qps = direct_qps;
         self.status.solve_time_s = solve_time;
         self.status.solver_status = status_name(last_status);
         if let Some(why) = failed {

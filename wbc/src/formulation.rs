@@ -418,6 +418,11 @@ impl Wqp {
         }
         qp.a.fill(0.0);
         fill_physics(robot, s, tick, skid, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
+        if s.solver.direct_first {
+            if let Some(rep) = qp.solve_direct(n_phys, &[]) {
+                return Ok(rep);
+            }
+        }
         qp.solve()
     }
 }
@@ -429,6 +434,9 @@ struct Level {
     rows: PhysicsRows,
     /// Tasks of the levels above, kept at their optimum (row ranges in `TaskRows`).
     carried: Vec<TaskKind>,
+    /// The carried rows of this tick and their values at the optimum so far, held as
+    /// equalities by a direct solve (one `(row, value)` per nonzero task row).
+    held: Vec<(usize, f64)>,
     qp: FixedQp,
 }
 
@@ -477,7 +485,8 @@ impl Hqp {
             let a_mask = physics_pattern(robot, st, &layout, &rows, s.contact.cone, &carried_cols, sliding);
             let p_mask = objective_pattern(task_rows, &tasks, layout.n());
             let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
-            levels.push(Level { tasks: tasks.clone(), layout, rows, carried: above.clone(), qp });
+            let held = Vec::with_capacity(carried_cols.len());
+            levels.push(Level { tasks: tasks.clone(), layout, rows, carried: above.clone(), held, qp });
             above.extend(tasks);
         }
         Self { levels, x_star: DVector::zeros(phys.n()), slack: vec![0.0; nj] }
@@ -597,7 +606,8 @@ impl Hqp {
             qp.a.fill(0.0);
             if li == 0 {
                 fill_physics(robot, s, tick, skid, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
-                let r = qp.solve();
+                let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &[]) } else { None };
+                let r = direct.map_or_else(|| qp.solve(), Ok);
                 report(0, &r, false);
                 if !r.is_ok_and(|rep| status_usable(rep.status, s)) {
                     return Some(HqpEnd::Failed);
@@ -628,6 +638,7 @@ impl Hqp {
             // failures (measured: `InsufficientProgress` on the circle test).
             let n = level.layout.n();
             let mut row = level.rows.carried.0;
+            level.held.clear();
             for &kind in &level.carried {
                 let on = active[kind as usize];
                 for tr in task_rows.range[kind as usize].clone() {
@@ -650,6 +661,7 @@ impl Hqp {
                         let eps = margin * (1.0 + target.abs());
                         qp.b[row] = target + eps;
                         qp.b[row + 1] = -target + eps;
+                        level.held.push((row, target));
                     } else {
                         qp.b[row] = 1.0;
                         qp.b[row + 1] = 1.0;
@@ -657,7 +669,8 @@ impl Hqp {
                     row += 2;
                 }
             }
-            let r = qp.solve();
+            let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &level.held) } else { None };
+            let r = direct.map_or_else(|| qp.solve(), Ok);
             let usable = r.as_ref().is_ok_and(|rep| status_usable(rep.status, s));
             report(li, &r, holds_first && !usable);
             if !usable && holds_first {

@@ -16,7 +16,10 @@
 //! as one weighted QP ([`Mode::Weighted`]) or as a strict hierarchy of such QPs
 //! ([`Mode::Hierarchical`]), and returns 22 joint torques with a [`WbcStatus`]. Tasks
 //! ([`TaskKind`]) write their own rows; [`Layout`] names the decision vector; the Clarabel
-//! problems keep one sparsity pattern for their lifetime and only their values change.
+//! problems keep one sparsity pattern for their lifetime and only their values change. Each QP
+//! is first solved with its inequalities left out ([`direct`], a dense null-space method); that
+//! solution is kept when it meets every inequality, where it is the QP's optimum, and Clarabel
+//! runs only otherwise (`solver.direct_first`).
 //!
 //! A tick is four stages: measure ([`kinematics`]), references ([`plan`]: the seed's phase
 //! `D(eps_ref)` and the loco-mani stance planner), formulate and solve ([`formulation`]),
@@ -29,6 +32,7 @@
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 mod controller;
+pub mod direct;
 mod error;
 pub mod formulation;
 pub mod kinematics;

@@ -14,6 +14,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
+use crate::direct::EqualityQp;
 use crate::settings::SolverSettings;
 
 /// Row counts of the three cone blocks.
@@ -43,6 +44,8 @@ pub struct SolveReport {
     pub iterations: u32,
     /// Wall time of the solve, s (our clock, data copy and update included).
     pub time_s: f64,
+    /// Solved by [`FixedQp::solve_direct`] (no inequality binds; `iterations` is 0).
+    pub direct: bool,
 }
 
 /// Why a solve gave no usable solution.
@@ -86,7 +89,12 @@ pub struct FixedQp {
     rebuild: bool,
     solver: Option<DefaultSolver<f64>>,
     solution: Vec<f64>,
+    direct: EqualityQp,
+    residual: Vec<f64>,
 }
+
+/// Feasibility tolerance of a direct solution, relative to `1 + |b_i|` per row.
+const DIRECT_FEASIBILITY_TOL: f64 = 1e-9;
 
 fn csc_from_mask(rows: usize, cols: usize, mask: &[bool], upper_only: bool) -> (CscMatrix<f64>, Vec<(usize, usize)>) {
     let mut colptr = Vec::with_capacity(cols + 1);
@@ -161,6 +169,10 @@ impl FixedQp {
             rebuild: s.rebuild_each_tick,
             solver: None,
             solution: vec![0.0; n],
+            // The equalities of a direct solve: the zero-cone rows and held inequality rows
+            // (at most one per nonnegative row).
+            direct: EqualityQp::new(n, rows.zero + rows.nonneg),
+            residual: vec![0.0; m],
         }
     }
 
@@ -245,7 +257,55 @@ impl FixedQp {
         solver.solve();
         let sol = &solver.solution;
         self.solution.copy_from_slice(&sol.x);
-        Ok(SolveReport { status: sol.status, iterations: sol.iterations, time_s: start.elapsed().as_secs_f64() })
+        Ok(SolveReport { status: sol.status, iterations: sol.iterations, time_s: start.elapsed().as_secs_f64(), direct: false })
+    }
+
+    /// Solves the QP with its inequalities left out, over the first `n_free` variables (the
+    /// others at zero), with the zero-cone rows and the nonnegative rows `held` (row, value:
+    /// `A_row x = value`) as equalities (see [`crate::direct`]). Keeps the solution and returns
+    /// a report only when it satisfies every row of the full problem, the cones included, to
+    /// `1e-9 (1 + |b_i|)`: then no inequality binds and it is the optimum of the full QP when
+    /// the fixed variables are zero there and the held rows sit at the given values. `None`
+    /// otherwise (the caller runs [`FixedQp::solve`], which also reports bad data).
+    pub fn solve_direct(&mut self, n_free: usize, held: &[(usize, f64)]) -> Option<SolveReport> {
+        let start = Instant::now();
+        self.check().ok()?;
+        let n = self.n;
+        let n_free = n_free.min(n);
+        self.direct.clear(n_free);
+        let a = &self.a;
+        for r in 0..self.rows.zero {
+            self.direct.push_row((0..n_free).map(|c| a[(r, c)]), self.b[r]).ok()?;
+        }
+        for &(r, value) in held {
+            self.direct.push_row((0..n_free).map(|c| a[(r, c)]), value).ok()?;
+        }
+        let p = &self.p;
+        let x = self.direct.solve(|i, j| if i <= j { p[(i, j)] } else { p[(j, i)] }, &self.q.as_slice()[..n_free]).ok()?;
+        self.residual.copy_from_slice(self.b.as_slice());
+        for (c, &xc) in x.iter().enumerate() {
+            if xc != 0.0 {
+                for (s, ar) in self.residual.iter_mut().zip(self.a.column(c).iter()) {
+                    *s -= ar * xc;
+                }
+            }
+        }
+        let tol = |r: usize| DIRECT_FEASIBILITY_TOL * (1.0 + self.b[r].abs());
+        let s = &self.residual;
+        let zero = self.rows.zero;
+        let nonneg_end = zero + self.rows.nonneg;
+        let feasible = (0..zero).all(|r| s[r].abs() <= tol(r))
+            && (zero..nonneg_end).all(|r| s[r] >= -tol(r))
+            && (0..self.rows.soc3).all(|k| {
+                let r = nonneg_end + 3 * k;
+                s[r] >= (s[r + 1] * s[r + 1] + s[r + 2] * s[r + 2]).sqrt() - tol(r)
+            });
+        if !feasible {
+            return None;
+        }
+        self.solution[..n_free].copy_from_slice(x);
+        self.solution[n_free..].fill(0.0);
+        Some(SolveReport { status: SolverStatus::Solved, iterations: 0, time_s: start.elapsed().as_secs_f64(), direct: true })
     }
 }
 

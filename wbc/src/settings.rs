@@ -556,6 +556,13 @@ pub struct SolverSettings {
     /// still satisfy the equations of motion to 1e-6 without it). Measured before the slack
     /// sign rows were removed; not re-measured since.
     pub iterative_refinement: bool,
+    /// Solve each QP first with its inequalities left out (default true): the equality-
+    /// constrained QP (equations of motion, rolling, and in the hierarchy the task rows of the
+    /// levels above held at their optimum exactly rather than in their band; joint-limit
+    /// slacks at zero) by a dense null-space method, kept when it satisfies every inequality
+    /// and cone of the full problem to 1e-9, where it is the full QP's optimum (in the
+    /// hierarchy up to the band of `1e-4` relative); Clarabel runs only when it does not.
+    pub direct_first: bool,
 }
 
 impl Default for SolverSettings {
@@ -568,6 +575,7 @@ impl Default for SolverSettings {
             rebuild_each_tick: false,
             regularization: 1e-6,
             iterative_refinement: false,
+            direct_first: true,
         }
     }
 }

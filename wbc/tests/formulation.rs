@@ -145,9 +145,13 @@ fn eom_residual(robot: &Robot, ctrl: &WbcController, tau: &[f64], q: &DVector<f6
     (&id - &generalized).amax()
 }
 
-fn check_physics(mode: Mode) {
-    let settings = WbcSettings::default();
+fn check_physics(mode: Mode, direct_first: bool) {
+    let mut settings = WbcSettings::default();
+    settings.solver.direct_first = direct_first;
     let (robot, ctrl, tau, q, v) = solved_tick(mode, settings.clone(), 0.2);
+    // This tick binds no inequality: with `direct_first` every QP is solved directly.
+    let st = ctrl.status();
+    assert_eq!(st.direct_qps, if direct_first { st.qps } else { 0 }, "{st:?}");
     let layout = *ctrl.layout();
     let x = ctrl.solution();
     let vdot = x.rows(0, robot.model.nv()).into_owned();
@@ -171,12 +175,82 @@ fn check_physics(mode: Mode) {
 
 #[test]
 fn a_wqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_limits() {
-    check_physics(Mode::Weighted);
+    check_physics(Mode::Weighted, true);
+    check_physics(Mode::Weighted, false);
 }
 
 #[test]
 fn an_hqp_solution_satisfies_the_equations_of_motion_rolling_cones_and_torque_limits() {
-    check_physics(Mode::Hierarchical);
+    check_physics(Mode::Hierarchical, true);
+    check_physics(Mode::Hierarchical, false);
+}
+
+/// The same tick with and without `solver.direct_first`: the solutions and torques.
+fn direct_and_clarabel(mode: Mode, mut s: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, WbcController, Vec<f64>) {
+    s.solver.direct_first = true;
+    let (_, direct, tau_direct, ..) = solved_tick(mode, s.clone(), eps_ref);
+    s.solver.direct_first = false;
+    let (_, clarabel, tau_clarabel, ..) = solved_tick(mode, s, eps_ref);
+    (direct, tau_direct, clarabel, tau_clarabel)
+}
+
+#[test]
+fn the_direct_solve_is_the_optimum_clarabel_finds_when_no_inequality_binds() {
+    // The weighted QP is the same problem: equal to Clarabel's tolerance. In the hierarchy the
+    // direct solve holds the levels above exactly where Clarabel keeps them in a band of 1e-4
+    // relative, so the lower levels may differ by about that much.
+    // Where an inequality binds (measured: eps_ref 1.3 here, a joint limit) Clarabel solves
+    // some QPs in both runs, and the solutions agree all the same.
+    for (mode, tol) in [(Mode::Weighted, 1e-6), (Mode::Hierarchical, 1e-3)] {
+        let mut all_direct = 0;
+        for eps_ref in [0.2, 1.3, 3.0] {
+            let (direct, tau_d, clarabel, tau_c) = direct_and_clarabel(mode, WbcSettings::default(), eps_ref);
+            let st = direct.status();
+            eprintln!("{mode:?} eps_ref {eps_ref}: {} of {} QPs direct", st.direct_qps, st.qps);
+            all_direct += usize::from(st.direct_qps == st.qps && st.iterations == 0);
+            assert_eq!(clarabel.status().direct_qps, 0);
+            let (xd, xc) = (direct.solution(), clarabel.solution());
+            let err = (xd - xc).amax();
+            assert!(err <= tol * (1.0 + xc.amax()), "{mode:?} eps_ref {eps_ref}: solutions differ by {err} (|x| {})", xc.amax());
+            for (k, (a, b)) in tau_d.iter().zip(&tau_c).enumerate() {
+                assert!((a - b).abs() <= tol * (1.0 + b.abs()) * 10.0, "{mode:?} eps_ref {eps_ref}: joint {k} torque {a} against {b}");
+            }
+        }
+        assert!(all_direct >= 2, "{mode:?}: {all_direct} of 3 ticks solved directly throughout");
+    }
+}
+
+#[test]
+fn a_binding_inequality_sends_the_qp_to_clarabel() {
+    // The trunk asks for more angular acceleration than the torque limits give: the
+    // equality-constrained optimum breaks a torque limit, so the direct solve is declined and
+    // Clarabel's solution (with the limit active) is the tick's, as with `direct_first` off.
+    let mut s = WbcSettings::default();
+    s.trunk.kp_rot = 1e6;
+    s.trunk.kd_rot = 1e5;
+    s.hqp.speculative_first_level = false;
+    for mode in [Mode::Weighted, Mode::Hierarchical] {
+        let (direct, tau_d, clarabel, tau_c) = direct_and_clarabel(mode, s.clone(), 1.3);
+        let st = direct.status();
+        assert!(st.direct_qps < st.qps && st.iterations > 0, "{mode:?}: {st:?}");
+        let at_limit = Robot::wqm().unwrap().model.joints().iter().zip(&tau_c).any(|(j, t)| t.abs() > 0.999 * s.torque.limit_fraction * j.limits.effort);
+        assert!(at_limit, "{mode:?}: no torque at its limit: {tau_c:?}");
+        // The first level (or the weighted QP) is Clarabel's in both runs: its optimum is the
+        // same (in the hierarchy to the band the levels below may use).
+        let (rd, rc) = (direct.status().residual(TaskKind::TrunkPosture), clarabel.status().residual(TaskKind::TrunkPosture));
+        let tol = if mode == Mode::Weighted { 1e-6 } else { 1e-4 };
+        assert!((rd - rc).abs() <= tol * (1.0 + rc), "{mode:?}: trunk residual {rd} against {rc}");
+        // The weighted QP is one problem: the same solution. (In the hierarchy the levels below
+        // hold this first level's rows exactly where Clarabel keeps them in a band of 1e-4
+        // relative, which for trunk targets of 1e5 is wide: the levels below differ.)
+        if mode == Mode::Weighted {
+            let (xd, xc) = (direct.solution(), clarabel.solution());
+            assert!((xd - xc).amax() <= 1e-6 * (1.0 + xc.amax()), "{mode:?}: {}", (xd - xc).amax());
+            for (k, (a, b)) in tau_d.iter().zip(&tau_c).enumerate() {
+                assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{mode:?}: joint {k} torque {a} against {b}");
+            }
+        }
+    }
 }
 
 /// One tick with a target 3 m behind whose gripper points backward: the plan turns half a
@@ -401,6 +475,8 @@ fn a_solver_that_stops_early_gives_the_fallback_and_says_so() {
     let (q, v) = state(&robot);
     let mut s = WbcSettings::default();
     s.solver.max_iter = 1;
+    // Clarabel's path: the direct solve meets this tick without it.
+    s.solver.direct_first = false;
     for mode in [Mode::Weighted, Mode::Hierarchical] {
         let status = fallback_is_safe(mode, &q, &v, s.clone());
         assert!(matches!(&status, ControlStatus::Fallback(why) if why.contains("MaxIterations")), "{mode:?}: {status:?}");
@@ -418,6 +494,8 @@ fn a_failed_lower_level_keeps_the_optimum_of_the_levels_above() {
     // The search below was calibrated on this problem with the wheel placement weight it had
     // then; with the default 10 the hierarchy is AlmostSolved at the limit 12.
     defaults.wheel_placement.weight = 5.0;
+    // Clarabel's path: the direct solve meets every level of this tick without it.
+    defaults.solver.direct_first = false;
     let last_level = defaults.hqp.levels.len() - 1;
     let mut found = None;
     for max_iter in 2..=50 {
