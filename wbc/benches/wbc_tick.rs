@@ -1,8 +1,10 @@
 //! One control tick of the whole-body controllers (model update, references, formulation,
-//! Clarabel solve(s), torque extraction) on the wqm with four wheel contacts, for the weighted
-//! and the hierarchical QP, updating the fixed-pattern Clarabel problems in place (default) or
-//! rebuilding them every tick, a hierarchy that solves its first level's QP every tick
-//! (`hqp.speculative_first_level` off), and a weighted tick whose wheels slide (skid steering). Run:
+//! solve(s), torque extraction) on the wqm with four wheel contacts, for the weighted and the
+//! hierarchical QP: by default each QP solved directly (no inequality binds on this tick, see
+//! `solver.direct_first`); `_clarabel`: every QP solved by Clarabel, updating the
+//! fixed-pattern problems in place; `_rebuild`: Clarabel rebuilding them every tick; a
+//! hierarchy that solves its first level's QP every tick (`hqp.speculative_first_level` off),
+//! and a weighted tick whose wheels slide (skid steering). Run:
 //! `cargo bench -p wqm-wbc --bench wbc_tick`.
 //!
 //! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
@@ -27,11 +29,14 @@ fn benches(c: &mut Criterion) {
     for (name, mode, rebuild, levels, command) in [
         ("wqp", Mode::Weighted, false, None, command),
         ("hqp", Mode::Hierarchical, false, None, command),
+        ("wqp_clarabel", Mode::Weighted, false, None, command),
+        ("hqp_clarabel", Mode::Hierarchical, false, None, command),
         ("hqp_full_first_level", Mode::Hierarchical, false, None, command),
         ("wqp_rebuild", Mode::Weighted, true, None, command),
         ("hqp_rebuild", Mode::Hierarchical, true, None, command),
         // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
         ("wqp_sliding", Mode::Weighted, false, None, behind),
+        ("wqp_sliding_clarabel", Mode::Weighted, false, None, behind),
         // Regularisation weighted inside the task level instead of a level of its own: one QP
         // fewer, at a cost in tracking (see the default levels' doc in `HqpSettings`).
         (
@@ -51,6 +56,8 @@ fn benches(c: &mut Criterion) {
             s.hqp.levels = levels.iter().map(|l: &Vec<&str>| l.iter().map(|n| n.to_string()).collect()).collect();
         }
         s.solver.rebuild_each_tick = rebuild;
+        let clarabel = rebuild || name.ends_with("_clarabel");
+        s.solver.direct_first = !clarabel;
         s.hqp.speculative_first_level = name != "hqp_full_first_level";
         let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
@@ -64,8 +71,10 @@ fn benches(c: &mut Criterion) {
             })
         });
         // The bench measures what its name says.
-        assert_eq!(ctrl.status().skidding, name == "wqp_sliding", "{name}: skidding {}", ctrl.status().skidding);
-        assert!(ctrl.status().fallback.is_none(), "{name}: {:?}", ctrl.status().fallback);
+        let st = ctrl.status();
+        assert_eq!(st.skidding, name.starts_with("wqp_sliding"), "{name}: skidding {}", st.skidding);
+        assert!(st.fallback.is_none(), "{name}: {:?}", st.fallback);
+        assert_eq!(st.direct_qps, if clarabel { 0 } else { st.qps }, "{name}: {st:?}");
     }
     group.finish();
 }

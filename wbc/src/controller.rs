@@ -6,7 +6,7 @@ use nalgebra::DVector;
 use wqm_models::{ControlStatus, Controller, EeCommand, Measurement, PhaseVariable, Robot};
 
 use crate::error::WbcError;
-use crate::formulation::{status_usable, Hqp, HqpEnd, TaskRows, Wqp};
+use crate::formulation::{status_usable, Declined, Hqp, HqpEnd, TaskRows, Wqp};
 use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::plan::{Planner, References};
@@ -55,6 +55,9 @@ pub struct WbcStatus {
     pub qps: usize,
     /// Of those, the QPs solved directly, no inequality binding (`solver.direct_first`).
     pub direct_qps: usize,
+    /// The last QP of the tick whose direct solve was declined, and the constraint its
+    /// solution broke most (`None`: every QP was solved directly, or `direct_first` is off).
+    pub direct_declined: Option<Declined>,
     /// Wall time of the solves, s (formulation excluded).
     pub solve_time_s: f64,
     /// Wall time of the whole tick, s.
@@ -83,6 +86,7 @@ impl Default for WbcStatus {
             iterations: 0,
             qps: 0,
             direct_qps: 0,
+            direct_declined: None,
             solve_time_s: 0.0,
             tick_time_s: 0.0,
             phase_d: 0.0,
@@ -375,6 +379,10 @@ impl WbcController {
         self.status.iterations = iterations;
         self.status.qps = qps;
         self.status.direct_qps = direct_qps;
+        self.status.direct_declined = match &self.problem {
+            Problem::Weighted(w) => w.declined,
+            Problem::Hierarchical(h) => h.declined,
+        };
         self.status.solve_time_s = solve_time;
         self.status.solver_status = status_name(last_status);
         if let Some(why) = failed {

@@ -26,7 +26,7 @@ use wqm_models::Robot;
 
 use crate::kinematics::TickData;
 use crate::layout::Layout;
-use crate::qp::{ConeRows, FixedQp, SolveFailure, SolveReport};
+use crate::qp::{ConeRows, DirectDecline, FixedQp, SolveFailure, SolveReport};
 use crate::settings::{ConeKind, WbcSettings};
 use crate::skid::Skid;
 use crate::tasks::{task_columns, torque_row, Structure, TaskKind, N_TASKS};
@@ -54,7 +54,69 @@ pub struct PhysicsRows {
     pub counts: ConeRows,
 }
 
+/// The groups of rows of a problem, to say which constraint a solution breaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RowGroup {
+    /// Floating-base equations of motion (index: row 0..6).
+    EquationsOfMotion,
+    /// Rolling, sliding or zero-force rows (index: wheel).
+    Contact,
+    /// A task row of the levels above (index: carried row).
+    Carried,
+    /// Normal force bounds (index: wheel).
+    NormalForce,
+    /// Friction pyramid (index: wheel).
+    Pyramid,
+    /// Torque limit (index: joint, model order).
+    TorqueLimit,
+    /// Joint position and velocity limits (index: joint, model order).
+    JointLimit,
+    /// Friction cone (index: wheel).
+    FrictionCone,
+}
+
+/// Why a QP's direct solve was declined this tick (see `solver.direct_first`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Declined {
+    /// The QP: 0 for the weighted one, the level in the hierarchy.
+    pub level: usize,
+    /// The most violated group of rows and the index in it (`None`: the direct method failed,
+    /// or the data is bad).
+    pub row: Option<(RowGroup, usize)>,
+}
+
 impl PhysicsRows {
+    /// The group of `row` and the index in it.
+    pub fn group(&self, row: usize) -> (RowGroup, usize) {
+        let list = [
+            (self.eom, RowGroup::EquationsOfMotion, 1),
+            (self.rolling, RowGroup::Contact, 3),
+            (self.carried.0, RowGroup::Carried, 2),
+            (self.force_bounds, RowGroup::NormalForce, 2),
+            (self.pyramid, RowGroup::Pyramid, 4),
+            (self.torque, RowGroup::TorqueLimit, 2),
+            (self.joint_limits, RowGroup::JointLimit, 2),
+            (self.cones, RowGroup::FrictionCone, 3),
+        ];
+        // The last group starting at or before `row` (empty groups share their start).
+        let mut found = (RowGroup::EquationsOfMotion, row);
+        for (start, g, per) in list {
+            if row >= start {
+                found = (g, (row - start) / per);
+            }
+        }
+        found
+    }
+
+    /// [`Declined`] for a QP's decline.
+    fn declined(&self, level: usize, why: Option<DirectDecline>) -> Declined {
+        let row = match why {
+            Some(DirectDecline::Row { row, .. }) => Some(self.group(row)),
+            _ => None,
+        };
+        Declined { level, row }
+    }
+
     /// Rows for `layout` with `carried` task rows of the levels above (each a two-sided band).
     pub fn new(layout: &Layout, robot: &Robot, cone: ConeKind, carried: usize) -> Self {
         let nc = layout.n_contacts();
@@ -370,6 +432,8 @@ pub struct Wqp {
     centre: DVector<f64>,
     /// The QP.
     pub qp: FixedQp,
+    /// Why this tick's direct solve was declined, if it was.
+    pub declined: Option<Declined>,
 }
 
 impl Wqp {
@@ -382,7 +446,7 @@ impl Wqp {
         let kinds: Vec<TaskKind> = TaskKind::ALL.into_iter().filter(|k| s.skid.enabled || *k != TaskKind::WheelSpin).collect();
         let p_mask = objective_pattern(task_rows, &kinds, layout.n());
         let qp = FixedQp::new(layout.n(), rows.counts, p_mask, a_mask, &s.solver);
-        Self { layout, rows, centre: DVector::zeros(layout.without_slacks().n()), qp }
+        Self { layout, rows, centre: DVector::zeros(layout.without_slacks().n()), qp, declined: None }
     }
 
     /// The layout (with slacks).
@@ -418,10 +482,12 @@ impl Wqp {
         }
         qp.a.fill(0.0);
         fill_physics(robot, s, tick, skid, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
+        self.declined = None;
         if s.solver.direct_first {
             if let Some(rep) = qp.solve_direct(n_phys, &[]) {
                 return Ok(rep);
             }
+            self.declined = Some(self.rows.declined(0, qp.direct_declined()));
         }
         qp.solve()
     }
@@ -460,6 +526,8 @@ pub struct Hqp {
     levels: Vec<Level>,
     x_star: DVector<f64>,
     slack: Vec<f64>,
+    /// Why this tick's last declined direct solve was declined, if one was.
+    pub declined: Option<Declined>,
 }
 
 impl Hqp {
@@ -489,7 +557,7 @@ impl Hqp {
             levels.push(Level { tasks: tasks.clone(), layout, rows, carried: above.clone(), held, qp });
             above.extend(tasks);
         }
-        Self { levels, x_star: DVector::zeros(phys.n()), slack: vec![0.0; nj] }
+        Self { levels, x_star: DVector::zeros(phys.n()), slack: vec![0.0; nj], declined: None }
     }
 
     /// Number of levels.
@@ -528,6 +596,7 @@ impl Hqp {
         active: &[bool; N_TASKS],
         mut report: impl FnMut(usize, &LevelResult, bool),
     ) -> HqpEnd {
+        self.declined = None;
         if s.hqp.speculative_first_level && self.levels.len() > 1 {
             if let Some(end) = self.solve_levels(robot, s, tick, skid, task_rows, weights, active, true, &mut report) {
                 return end;
@@ -607,6 +676,9 @@ impl Hqp {
             if li == 0 {
                 fill_physics(robot, s, tick, skid, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
                 let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &[]) } else { None };
+                if s.solver.direct_first && direct.is_none() {
+                    self.declined = Some(level.rows.declined(0, qp.direct_declined()));
+                }
                 let r = direct.map_or_else(|| qp.solve(), Ok);
                 report(0, &r, false);
                 if !r.is_ok_and(|rep| status_usable(rep.status, s)) {
@@ -670,6 +742,9 @@ impl Hqp {
                 }
             }
             let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &level.held) } else { None };
+            if s.solver.direct_first && direct.is_none() {
+                self.declined = Some(level.rows.declined(li, qp.direct_declined()));
+            }
             let r = direct.map_or_else(|| qp.solve(), Ok);
             let usable = r.as_ref().is_ok_and(|rep| status_usable(rep.status, s));
             report(li, &r, holds_first && !usable);

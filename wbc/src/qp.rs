@@ -14,7 +14,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
-use crate::direct::EqualityQp;
+use crate::direct::{DirectFailure, EqualityQp};
 use crate::settings::SolverSettings;
 
 /// Row counts of the three cone blocks.
@@ -46,6 +46,23 @@ pub struct SolveReport {
     pub time_s: f64,
     /// Solved by [`FixedQp::solve_direct`] (no inequality binds; `iterations` is 0).
     pub direct: bool,
+}
+
+/// Why [`FixedQp::solve_direct`] kept no solution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DirectDecline {
+    /// Bad data (a value outside the pattern, non-finite): Clarabel's path reports it.
+    Data,
+    /// The direct method itself failed.
+    Method(DirectFailure),
+    /// The solution breaks this row of the full problem, by `violation` (its excess over the
+    /// tolerance, in the row's units); for a second-order cone, its first row.
+    Row {
+        /// Row of `A`.
+        row: usize,
+        /// How far outside.
+        violation: f64,
+    },
 }
 
 /// Why a solve gave no usable solution.
@@ -91,6 +108,7 @@ pub struct FixedQp {
     solution: Vec<f64>,
     direct: EqualityQp,
     residual: Vec<f64>,
+    declined: Option<DirectDecline>,
 }
 
 /// Feasibility tolerance of a direct solution, relative to `1 + |b_i|` per row.
@@ -173,7 +191,13 @@ impl FixedQp {
             // (at most one per nonnegative row).
             direct: EqualityQp::new(n, rows.zero + rows.nonneg),
             residual: vec![0.0; m],
+            declined: None,
         }
+    }
+
+    /// Why the last [`FixedQp::solve_direct`] kept no solution (`None` after one that did).
+    pub fn direct_declined(&self) -> Option<DirectDecline> {
+        self.declined
     }
 
     /// Number of variables.
@@ -269,19 +293,27 @@ impl FixedQp {
     /// otherwise (the caller runs [`FixedQp::solve`], which also reports bad data).
     pub fn solve_direct(&mut self, n_free: usize, held: &[(usize, f64)]) -> Option<SolveReport> {
         let start = Instant::now();
+        self.declined = Some(DirectDecline::Data);
         self.check().ok()?;
         let n = self.n;
         let n_free = n_free.min(n);
         self.direct.clear(n_free);
         let a = &self.a;
-        for r in 0..self.rows.zero {
-            self.direct.push_row((0..n_free).map(|c| a[(r, c)]), self.b[r]).ok()?;
-        }
-        for &(r, value) in held {
-            self.direct.push_row((0..n_free).map(|c| a[(r, c)]), value).ok()?;
+        let rows = (0..self.rows.zero).map(|r| (r, self.b[r])).chain(held.iter().copied());
+        for (r, value) in rows {
+            if let Err(e) = self.direct.push_row((0..n_free).map(|c| a[(r, c)]), value) {
+                self.declined = Some(DirectDecline::Method(e));
+                return None;
+            }
         }
         let p = &self.p;
-        let x = self.direct.solve(|i, j| if i <= j { p[(i, j)] } else { p[(j, i)] }, &self.q.as_slice()[..n_free]).ok()?;
+        let x = match self.direct.solve(|i, j| if i <= j { p[(i, j)] } else { p[(j, i)] }, &self.q.as_slice()[..n_free]) {
+            Ok(x) => x,
+            Err(e) => {
+                self.declined = Some(DirectDecline::Method(e));
+                return None;
+            }
+        };
         self.residual.copy_from_slice(self.b.as_slice());
         for (c, &xc) in x.iter().enumerate() {
             if xc != 0.0 {
@@ -290,19 +322,33 @@ impl FixedQp {
                 }
             }
         }
+        // The largest excess over the tolerance of any row (the cones by their first row).
         let tol = |r: usize| DIRECT_FEASIBILITY_TOL * (1.0 + self.b[r].abs());
         let s = &self.residual;
         let zero = self.rows.zero;
         let nonneg_end = zero + self.rows.nonneg;
-        let feasible = (0..zero).all(|r| s[r].abs() <= tol(r))
-            && (zero..nonneg_end).all(|r| s[r] >= -tol(r))
-            && (0..self.rows.soc3).all(|k| {
-                let r = nonneg_end + 3 * k;
-                s[r] >= (s[r + 1] * s[r + 1] + s[r + 2] * s[r + 2]).sqrt() - tol(r)
-            });
-        if !feasible {
+        let mut worst = (0, 0.0);
+        let mut note = |r: usize, excess: f64| {
+            // `!(excess <= worst)` also catches a NaN.
+            if !(excess <= 0.0) && !(excess <= worst.1) {
+                worst = (r, excess);
+            }
+        };
+        for r in 0..zero {
+            note(r, s[r].abs() - tol(r));
+        }
+        for r in zero..nonneg_end {
+            note(r, -s[r] - tol(r));
+        }
+        for k in 0..self.rows.soc3 {
+            let r = nonneg_end + 3 * k;
+            note(r, (s[r + 1] * s[r + 1] + s[r + 2] * s[r + 2]).sqrt() - s[r] - tol(r));
+        }
+        if worst.1 > 0.0 || worst.1.is_nan() {
+            self.declined = Some(DirectDecline::Row { row: worst.0, violation: worst.1 });
             return None;
         }
+        self.declined = None;
         self.solution[..n_free].copy_from_slice(x);
         self.solution[n_free..].fill(0.0);
         Some(SolveReport { status: SolverStatus::Solved, iterations: 0, time_s: start.elapsed().as_secs_f64(), direct: true })

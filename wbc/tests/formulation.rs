@@ -8,6 +8,7 @@ use wqm_models::{
     Measurement, Robot, SE3,
 };
 use wqm_wbc::kinematics::TickData;
+use wqm_wbc::formulation::RowGroup;
 use wqm_wbc::{Mode, SolverOutcome, TaskKind, WbcController, WbcSettings};
 
 /// A standing configuration with some joint motion and a deterministic pseudo-random velocity.
@@ -233,6 +234,12 @@ fn a_binding_inequality_sends_the_qp_to_clarabel() {
         let (direct, tau_d, clarabel, tau_c) = direct_and_clarabel(mode, s.clone(), 1.3);
         let st = direct.status();
         assert!(st.direct_qps < st.qps && st.iterations > 0, "{mode:?}: {st:?}");
+        // The status names the constraint the direct solution broke most in the tick's last
+        // declined QP: an inequality (measured: a friction cone, in the weighted QP and in the
+        // hierarchy's last level; the torque limits are broken too).
+        let declined = st.direct_declined.expect("a declined direct solve");
+        let inequality = [RowGroup::NormalForce, RowGroup::Pyramid, RowGroup::TorqueLimit, RowGroup::JointLimit, RowGroup::FrictionCone];
+        assert!(matches!(declined.row, Some((g, _)) if inequality.contains(&g)), "{mode:?}: {declined:?}");
         let at_limit = Robot::wqm().unwrap().model.joints().iter().zip(&tau_c).any(|(j, t)| t.abs() > 0.999 * s.torque.limit_fraction * j.limits.effort);
         assert!(at_limit, "{mode:?}: no torque at its limit: {tau_c:?}");
         // The first level (or the weighted QP) is Clarabel's in both runs: its optimum is the
