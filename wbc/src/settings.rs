@@ -253,8 +253,9 @@ pub struct WheelPlacementSettings {
     /// keeps the support polygon from skewing. At 5 the weighted controller's quarter turn (3 m
     /// to the side, the gripper along +x) fell from 6 of 8 starts (the stand pose and seven
     /// with one joint moved by 1 µrad): the robot stood on its left wheels while the arm
-    /// reached. At 10 it succeeds from each start tried,
-    /// and so does the half turn. At 20 the half turn fell.
+    /// reached. At 10 it succeeded from 7 of the 8 with Clarabel solving every QP, and from 5
+    /// of 8 with `solver.direct_first` (the same optimum; the runs part by round-off), and the
+    /// half turn from each start tried. At 20 the half turn fell.
     pub weight: f64,
     /// The target turns with the trunk (default false). With true the PD acts on the wheel's
     /// position in the trunk's frame: its velocity error is `w x T - v_rel` and the target's
@@ -562,6 +563,14 @@ pub struct SolverSettings {
     /// slacks at zero) by a dense null-space method, kept when it satisfies every inequality
     /// and cone of the full problem to 1e-9, where it is the full QP's optimum (in the
     /// hierarchy up to the band of `1e-4` relative); Clarabel runs only when it does not.
+    /// A declined direct solve costs its time on top of Clarabel's (about 0.1 ms). Measured
+    /// (`tick_probe`, the bench's standing tick, where nothing binds): weighted tick 164 against
+    /// 647 µs median, hierarchy 262 against 1682 µs; the seed's protocol (`random_around`, 1000
+    /// trials each of hqp, wqp, rfm, seed 0, decimation 4) in 24 min 53 s instead of 48 min 59 s,
+    /// the controllers' time 1116 s instead of 3546 s, every metric within the run-to-run
+    /// spread. In the closed-loop turns the direct solve is kept on 30 % (quarter turn) to 89 %
+    /// (half turn) of the ticks; what binds otherwise is named in `WbcStatus::direct_declined`
+    /// (mostly a friction cone or the normal-force floor of a wheel, or an arm joint's limit).
     pub direct_first: bool,
 }
 
