@@ -4,7 +4,10 @@
 //! `solver.direct_first`); `_clarabel`: every QP solved by Clarabel, updating the
 //! fixed-pattern problems in place; `_rebuild`: Clarabel rebuilding them every tick; a
 //! hierarchy that solves its first level's QP every tick (`hqp.speculative_first_level` off),
-//! and a weighted tick whose wheels slide (skid steering). Run:
+//! and a weighted tick whose wheels slide (skid steering), where a torque limit binds on part
+//! of the sway: there the direct solve is tried and declined, then Clarabel solves (the bench
+//! prints how many QPs were solved directly), against Clarabel alone (`wqp_sliding_clarabel`).
+//! Run:
 //! `cargo bench -p wqm-wbc --bench wbc_tick`.
 //!
 //! The state moves a little every call (a standing robot swaying, the EE target 5 cm away) so
@@ -62,19 +65,30 @@ fn benches(c: &mut Criterion) {
         let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
         let mut k = 0u64;
+        let mut counts = (0usize, 0usize);
         group.bench_function(name, |b| {
             b.iter(|| {
                 k += 1;
                 common::sway(k, &q0, &mut q, &mut v);
                 let m = Measurement { t_s: 0.002 * k as f64, q: &q, v: &v, wheel_contact: &contact };
                 black_box(ctrl.control(&m, &command, &mut tau));
+                counts.0 += ctrl.status().direct_qps;
+                counts.1 += ctrl.status().qps;
             })
         });
         // The bench measures what its name says.
         let st = ctrl.status();
         assert_eq!(st.skidding, name.starts_with("wqp_sliding"), "{name}: skidding {}", st.skidding);
         assert!(st.fallback.is_none(), "{name}: {:?}", st.fallback);
-        assert_eq!(st.direct_qps, if clarabel { 0 } else { st.qps }, "{name}: {st:?}");
+        // Standing, nothing binds: every QP solved directly. Sliding, a torque limit binds on
+        // part of the sway: there the direct solve is tried, declined, and Clarabel solves.
+        let (direct, qps) = counts;
+        eprintln!("{name}: {direct} of {qps} QPs solved directly");
+        if clarabel {
+            assert_eq!(direct, 0, "{name}");
+        } else if !name.starts_with("wqp_sliding") {
+            assert_eq!(direct, qps, "{name}: {st:?}");
+        }
     }
     group.finish();
 }
