@@ -189,8 +189,8 @@ impl EqualityQp {
             apply_q(&self.et, &self.beta, n, r, zc);
         }
         // g = P x0 + q; PZ; H = Z'PZ; rhs = -Z'g.
-        for i in 0..n {
-            self.g[i] = q[i] + (0..n).map(|j| p(i, j) * self.x[j]).sum::<f64>();
+        for (i, (g, qi)) in self.g.iter_mut().zip(q).take(n).enumerate() {
+            *g = qi + (0..n).map(|j| p(i, j) * self.x[j]).sum::<f64>();
         }
         for c in 0..k {
             for i in 0..n {

@@ -329,16 +329,16 @@ impl FixedQp {
         let nonneg_end = zero + self.rows.nonneg;
         let mut worst = (0, 0.0);
         let mut note = |r: usize, excess: f64| {
-            // `!(excess <= worst)` also catches a NaN.
-            if !(excess <= 0.0) && !(excess <= worst.1) {
+            // A NaN is the worst (and stays: nothing compares above it).
+            if excess.is_nan() || (excess > 0.0 && excess > worst.1) {
                 worst = (r, excess);
             }
         };
-        for r in 0..zero {
-            note(r, s[r].abs() - tol(r));
+        for (r, sr) in s.iter().enumerate().take(zero) {
+            note(r, sr.abs() - tol(r));
         }
-        for r in zero..nonneg_end {
-            note(r, -s[r] - tol(r));
+        for (r, sr) in s.iter().enumerate().take(nonneg_end).skip(zero) {
+            note(r, -sr - tol(r));
         }
         for k in 0..self.rows.soc3 {
             let r = nonneg_end + 3 * k;
