@@ -42,7 +42,8 @@ pub struct SolveReport {
     pub status: SolverStatus,
     /// Interior-point iterations.
     pub iterations: u32,
-    /// Wall time of the solve, s (our clock, data copy and update included).
+    /// Wall time of the solve, s (our clock, data copy and update included; for Clarabel's
+    /// solve after a declined direct one, the direct one's time too).
     pub time_s: f64,
     /// Solved by [`FixedQp::solve_direct`] (no inequality binds; `iterations` is 0).
     pub direct: bool,
@@ -109,6 +110,8 @@ pub struct FixedQp {
     direct: EqualityQp,
     residual: Vec<f64>,
     declined: Option<DirectDecline>,
+    /// Time of a declined direct solve, s, counted in the next [`FixedQp::solve`]'s report.
+    declined_s: f64,
 }
 
 /// Feasibility tolerance of a direct solution, relative to `1 + |b_i|` per row.
@@ -192,6 +195,7 @@ impl FixedQp {
             direct: EqualityQp::new(n, rows.zero + rows.nonneg),
             residual: vec![0.0; m],
             declined: None,
+            declined_s: 0.0,
         }
     }
 
@@ -253,6 +257,7 @@ impl FixedQp {
     /// Solves with the current values.
     pub fn solve(&mut self) -> Result<SolveReport, SolveFailure> {
         let start = Instant::now();
+        let before = std::mem::take(&mut self.declined_s);
         self.check()?;
         for (k, &(r, c)) in self.p_entries.iter().enumerate() {
             self.p_csc.nzval[k] = self.p[(r, c)];
@@ -281,7 +286,8 @@ impl FixedQp {
         solver.solve();
         let sol = &solver.solution;
         self.solution.copy_from_slice(&sol.x);
-        Ok(SolveReport { status: sol.status, iterations: sol.iterations, time_s: start.elapsed().as_secs_f64(), direct: false })
+        let time_s = before + start.elapsed().as_secs_f64();
+        Ok(SolveReport { status: sol.status, iterations: sol.iterations, time_s, direct: false })
     }
 
     /// Solves the QP with its inequalities left out, over the first `n_free` variables (the
@@ -293,6 +299,15 @@ impl FixedQp {
     /// otherwise (the caller runs [`FixedQp::solve`], which also reports bad data).
     pub fn solve_direct(&mut self, n_free: usize, held: &[(usize, f64)]) -> Option<SolveReport> {
         let start = Instant::now();
+        let report = self.try_direct(n_free, held);
+        if report.is_none() {
+            self.declined_s = start.elapsed().as_secs_f64();
+        }
+        report.map(|()| SolveReport { status: SolverStatus::Solved, iterations: 0, time_s: start.elapsed().as_secs_f64(), direct: true })
+    }
+
+    /// [`FixedQp::solve_direct`] without the clock.
+    fn try_direct(&mut self, n_free: usize, held: &[(usize, f64)]) -> Option<()> {
         self.declined = Some(DirectDecline::Data);
         self.check().ok()?;
         let n = self.n;
@@ -351,7 +366,7 @@ impl FixedQp {
         self.declined = None;
         self.solution[..n_free].copy_from_slice(x);
         self.solution[n_free..].fill(0.0);
-        Some(SolveReport { status: SolverStatus::Solved, iterations: 0, time_s: start.elapsed().as_secs_f64(), direct: true })
+        Some(())
     }
 }
 
