@@ -483,13 +483,7 @@ impl Wqp {
         qp.a.fill(0.0);
         fill_physics(robot, s, tick, skid, &self.layout, &self.rows, None, &mut qp.a, &mut qp.b);
         self.declined = None;
-        if s.solver.direct_first {
-            if let Some(rep) = qp.solve_direct(n_phys, &[]) {
-                return Ok(rep);
-            }
-            self.declined = Some(self.rows.declined(0, qp.direct_declined()));
-        }
-        qp.solve()
+        solve_qp(qp, s, n_phys, &[], &self.rows, 0, &mut self.declined)
     }
 }
 
@@ -675,11 +669,7 @@ impl Hqp {
             qp.a.fill(0.0);
             if li == 0 {
                 fill_physics(robot, s, tick, skid, &level.layout, &level.rows, None, &mut qp.a, &mut qp.b);
-                let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &[]) } else { None };
-                if s.solver.direct_first && direct.is_none() {
-                    self.declined = Some(level.rows.declined(0, qp.direct_declined()));
-                }
-                let r = direct.map_or_else(|| qp.solve(), Ok);
+                let r = solve_qp(qp, s, n_phys, &[], &level.rows, 0, &mut self.declined);
                 report(0, &r, false);
                 if !r.is_ok_and(|rep| status_usable(rep.status, s)) {
                     return Some(HqpEnd::Failed);
@@ -741,11 +731,7 @@ impl Hqp {
                     row += 2;
                 }
             }
-            let direct = if s.solver.direct_first { qp.solve_direct(n_phys, &level.held) } else { None };
-            if s.solver.direct_first && direct.is_none() {
-                self.declined = Some(level.rows.declined(li, qp.direct_declined()));
-            }
-            let r = direct.map_or_else(|| qp.solve(), Ok);
+            let r = solve_qp(qp, s, n_phys, &level.held, &level.rows, li, &mut self.declined);
             let usable = r.as_ref().is_ok_and(|rep| status_usable(rep.status, s));
             report(li, &r, holds_first && !usable);
             if !usable && holds_first {
@@ -767,6 +753,27 @@ impl Hqp {
         }
         Some(first_failed.map_or(HqpEnd::Complete, HqpEnd::Truncated))
     }
+}
+
+/// Solves `qp`: with `solver.direct_first` first directly (the first `n_free` variables, the
+/// `held` rows as equalities), and with Clarabel when that is off or declined, in which case
+/// `declined` says why (for QP `level`).
+fn solve_qp(
+    qp: &mut FixedQp,
+    s: &WbcSettings,
+    n_free: usize,
+    held: &[(usize, f64)],
+    rows: &PhysicsRows,
+    level: usize,
+    declined: &mut Option<Declined>,
+) -> LevelResult {
+    if s.solver.direct_first {
+        if let Some(rep) = qp.solve_direct(n_free, held) {
+            return Ok(rep);
+        }
+        *declined = Some(rows.declined(level, qp.direct_declined()));
+    }
+    qp.solve()
 }
 
 /// How far one tick's hierarchy got.

@@ -247,7 +247,8 @@ fn a_binding_inequality_sends_the_qp_to_clarabel() {
         let (rd, rc) = (direct.status().residual(TaskKind::TrunkPosture), clarabel.status().residual(TaskKind::TrunkPosture));
         let tol = if mode == Mode::Weighted { 1e-6 } else { 1e-4 };
         assert!((rd - rc).abs() <= tol * (1.0 + rc), "{mode:?}: trunk residual {rd} against {rc}");
-        // The weighted QP is one problem: the same solution. (In the hierarchy the levels below
+        // The weighted QP is one problem, solved by Clarabel in both runs: a declined direct
+        // solve leaves Clarabel's problem as it was, so the solution is the same. (In the hierarchy the levels below
         // hold this first level's rows exactly where Clarabel keeps them in a band of 1e-4
         // relative, which for trunk targets of 1e5 is wide: the levels below differ.)
         if mode == Mode::Weighted {
