@@ -349,12 +349,10 @@ fn hqp_survives_a_50_n_push() {
 // solve gives the same optimum as Clarabel to its tolerance, so the runs part by round-off.
 // Every failure is the same: at D = 0.3-0.1 the hind wheels carry only their force floor while
 // the arm reaches forward, the robot pitches onto its front wheels and the EE hits the ground
-// at 10.7-10.8 s. Tried and not kept: a centre-of-mass task (the horizontal CoM acceleration
-// from the contact forces toward the wheels' centroid) at weight 100 succeeds from 8 of 8 but
-// holds the EE 2-3.6 cm off its target (0.5-1 cm without it); at 10 or 30, 4 or 7 of 8; with a
-// dead band of 0.05-0.1 m or with damping only, worse.
+// at 10.7-10.8 s. The centre-of-mass task (`com`, weight 30, the default now) keeps the
+// centre of mass over the wheels: the turn succeeds from 8 of 8 starts (1.0-1.1 cm, 0.014 rad
+// at the end).
 #[test]
-#[ignore = "the weighted controller's quarter turn with the gripper 80 degrees off its heading fails from 3 of 8 starts moved by 1 µrad (issue 4)"]
 fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);
 }

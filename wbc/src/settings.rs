@@ -21,6 +21,8 @@ pub struct WbcSettings {
     pub arm_stow: JointTaskSettings,
     /// Nominal wheel placement task (wheel centres at their stand positions in the base frame).
     pub wheel_placement: WheelPlacementSettings,
+    /// Centre-of-mass task (horizontal, toward the centroid of the wheels in contact).
+    pub com: ComSettings,
     /// Posture regularisation of all non-wheel joints toward the stand pose (weak: in the
     /// manipulation phase the arm is far from it by design).
     pub posture: JointTaskSettings,
@@ -50,6 +52,7 @@ impl Default for WbcSettings {
             drive: DriveSettings::default(),
             arm_stow: JointTaskSettings { kp: 100.0, kd: 20.0, weight: 10.0 },
             wheel_placement: WheelPlacementSettings::default(),
+            com: ComSettings::default(),
             posture: JointTaskSettings { kp: 50.0, kd: 14.0, weight: 0.01 },
             contact: ContactSettings::default(),
             skid: SkidSettings::default(),
@@ -255,7 +258,8 @@ pub struct WheelPlacementSettings {
     /// with one joint moved by 1 µrad): the robot stood on its left wheels while the arm
     /// reached. At 10 it succeeded from 7 of the 8 with Clarabel solving every QP, and from 5
     /// of 8 with `solver.direct_first` (the same optimum; the runs part by round-off), and the
-    /// half turn from each start tried. At 20 the half turn fell.
+    /// half turn from each start tried; with the centre-of-mass task ([`ComSettings`]) from 8
+    /// of 8. At 20 the half turn fell.
     pub weight: f64,
     /// The target turns with the trunk (default false). With true the PD acts on the wheel's
     /// position in the trunk's frame: its velocity error is `w x T - v_rel` and the target's
@@ -276,6 +280,48 @@ pub struct WheelPlacementSettings {
 impl Default for WheelPlacementSettings {
     fn default() -> Self {
         Self { kp: 50.0, kd: 14.0, weight: 10.0, rotating_target: false }
+    }
+}
+
+/// Centre-of-mass task: `(1/m) sum_i (f_ix, f_iy) = kp e + kd (v_ref - c')`, the horizontal
+/// acceleration of the centre of mass `c`, which the contact forces alone set
+/// (`m c'' = sum f + m g`, so the rows are exact and need no `Jdot v`), toward the centroid of
+/// the wheels in contact plus the stand pose's offset of the centre of mass from it (turned with
+/// the trunk's yaw: no error standing); `e` is that reference less `c`, horizontal, beyond a
+/// dead band; `v_ref` the mean velocity of the wheel centres in contact.
+///
+/// Without it nothing keeps the centre of mass over the wheels while the arm reaches: the
+/// weighted controller pitched onto its front wheels (the hind ones at their force floor) and
+/// hit the ground with the EE or the base. Measured with the weighted controller, weight 30
+/// against 0 (decimation 4, seed 0): `loco_mani` (20 trials) 80 % success against 50 %;
+/// `random_around` (200 trials) 100 % both, reached 68.5 % against 64.0 %, d_p 0.163 against
+/// 0.205 m, d_theta 0.106 both, average power 208 against 164 W; the quarter turn (3 m to the
+/// side, the gripper 80 degrees off the heading) from 8 of 8 starts moved by 1 µrad against 5
+/// of 8, the half turn 8 of 8 both. Without the stand-pose offset the standing robot drifts
+/// 2.6 cm in 10 s; weight 100 holds targets 2-4 cm off; damping alone or a dead band of
+/// 0.05-0.1 m turned worse. In the hierarchy it is in no level by default: with it in the
+/// first level (beside the trunk) `loco_mani` fell from 20 % to 0 % success, in the task
+/// level to 15 %.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ComSettings {
+    /// Stiffness, 1/s^2 (default 20).
+    pub kp: f64,
+    /// Damping, 1/s (default 9).
+    pub kd: f64,
+    /// Error clip, m (default 0.3).
+    pub max_error_m: f64,
+    /// Dead band, m (default 0): the stiffness acts on the part of the horizontal error beyond
+    /// this distance, `e (1 - r/|e|)` for `|e| > r` and 0 inside.
+    pub deadband_m: f64,
+    /// Weight in the weighted QP, and within its level of the hierarchy if a level names it
+    /// (default 30).
+    pub weight: f64,
+}
+
+impl Default for ComSettings {
+    fn default() -> Self {
+        Self { kp: 20.0, kd: 9.0, max_error_m: 0.3, deadband_m: 0.0, weight: 30.0 }
     }
 }
 
@@ -461,8 +507,8 @@ impl Default for PhaseSettings {
 }
 
 /// Task names understood in [`HqpSettings::levels`].
-pub const TASK_NAMES: [&str; 9] =
-    ["ee_pose", "trunk_posture", "drive", "arm_stow", "wheel_placement", "posture", "contact_force", "torque", "wheel_spin"];
+pub const TASK_NAMES: [&str; 10] =
+    ["ee_pose", "trunk_posture", "drive", "arm_stow", "wheel_placement", "posture", "contact_force", "torque", "wheel_spin", "com"];
 
 /// Strict priorities of the hierarchical QP.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -630,7 +676,11 @@ impl WbcSettings {
 
     /// Checks ranges; the message names the field and what was expected.
     pub fn validate(&self) -> Result<(), String> {
-        let nonneg: [(&str, f64); 25] = [
+        let nonneg: [(&str, f64); 29] = [
+            ("com.kp", self.com.kp),
+            ("com.kd", self.com.kd),
+            ("com.deadband_m", self.com.deadband_m),
+            ("com.weight", self.com.weight),
             ("ee.kp_lin", self.ee.kp_lin),
             ("ee.kd_lin", self.ee.kd_lin),
             ("ee.kp_ang", self.ee.kp_ang),
@@ -662,7 +712,8 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value >= 0"));
             }
         }
-        let positive: [(&str, f64); 23] = [
+        let positive: [(&str, f64); 24] = [
+            ("com.max_error_m", self.com.max_error_m),
             ("ee.max_error_m", self.ee.max_error_m),
             ("ee.max_error_rad", self.ee.max_error_rad),
             ("ee.feedforward_filter_s", self.ee.feedforward_filter_s),

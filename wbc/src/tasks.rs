@@ -15,7 +15,7 @@ use crate::settings::WbcSettings;
 use crate::skid::Skid;
 
 /// Number of tasks.
-pub const N_TASKS: usize = 9;
+pub const N_TASKS: usize = 10;
 
 /// The tasks of the controllers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +39,9 @@ pub enum TaskKind {
     /// Wheel speeds toward the skid-steering references while the contacts slide (rows of
     /// zeros while they roll).
     WheelSpin,
+    /// Horizontal centre-of-mass acceleration (the contact forces' sum over the mass) toward
+    /// the centroid of the wheels in contact.
+    Com,
 }
 
 impl TaskKind {
@@ -53,6 +56,7 @@ impl TaskKind {
         TaskKind::ContactForce,
         TaskKind::Torque,
         TaskKind::WheelSpin,
+        TaskKind::Com,
     ];
 
     /// The name used in settings and status.
@@ -78,6 +82,7 @@ impl TaskKind {
             TaskKind::ContactForce => 3 * nc,
             TaskKind::Torque => robot.model.joints().len(),
             TaskKind::WheelSpin => nc,
+            TaskKind::Com => 2,
         }
     }
 
@@ -93,6 +98,7 @@ impl TaskKind {
             TaskKind::ContactForce => s.contact.force_weight,
             TaskKind::Torque => s.torque.weight,
             TaskKind::WheelSpin => s.skid.spin_weight,
+            TaskKind::Com => s.com.weight,
         }
     }
 
@@ -190,6 +196,9 @@ pub struct TaskConstants {
     pub weight_n: f64,
     /// EE orientation in the base frame at the stand pose.
     pub ee_in_base: nalgebra::Matrix3<f64>,
+    /// Centre of mass less the mean of the wheel centres at the stand pose, in the base frame
+    /// (the centre-of-mass task's reference offset: zero error standing), m.
+    pub com_offset: Vector3<f64>,
 }
 
 impl TaskConstants {
@@ -202,18 +211,22 @@ impl TaskConstants {
         wqm_models::forward_kinematics(model, &mut data, &stand)?;
         wqm_models::update_frame_placements(model, &mut data);
         let base = data.o_m_f[robot.ids.base_frame];
-        let wheel_nominal = robot
+        let wheel_nominal: Vec<Vector3<f64>> = robot
             .ids
             .wheel_centers
             .iter()
             .map(|&f| base.inverse().act_point(&data.o_m_f[f].translation))
             .collect();
+        let com = wqm_models::center_of_mass(model, &mut data, &stand)?;
+        let mean_wheel = wheel_nominal.iter().sum::<Vector3<f64>>() / wheel_nominal.len().max(1) as f64;
+        let com_offset = base.inverse().act_point(&com) - mean_wheel;
         Ok(Self {
             arm_stow: robot.ids.arm.iter().map(|&j| stow[model.joints()[j].idx_q]).collect(),
             posture: robot.ids.non_wheel.iter().map(|&j| stand[model.joints()[j].idx_q]).collect(),
             wheel_nominal,
             weight_n: model.total_mass() * model.gravity.norm(),
             ee_in_base: base.rotation.transpose() * data.o_m_f[robot.ids.ee_frame].rotation,
+            com_offset,
         })
     }
 }
@@ -247,6 +260,15 @@ pub fn task_columns(kind: TaskKind, robot: &Robot, st: &Structure, layout: &Layo
         TaskKind::ContactForce => layout.forces().map(single).collect(),
         TaskKind::Torque => model.joints().iter().map(|j| st.torque_row_columns(layout, j.idx_v)).collect(),
         TaskKind::WheelSpin => robot.ids.wheel.iter().map(|&j| single(model.joints()[j].idx_v)).collect(),
+        TaskKind::Com => (0..2)
+            .map(|axis| {
+                let mut c = vec![false; n];
+                for i in 0..layout.n_contacts() {
+                    c[layout.force(i).start + axis] = true;
+                }
+                c
+            })
+            .collect(),
     }
 }
 
@@ -408,6 +430,41 @@ pub fn fill_task(kind: TaskKind, inp: &TaskInput<'_>, row0: usize, a: &mut DMatr
                 let row = row0 + k;
                 let h = torque_row(t, inp.layout, jt.idx_v, |c, v| a[(row, c)] = v);
                 b[row] = -h;
+            }
+        }
+        TaskKind::Com => {
+            // m c'' = sum f + m g: the horizontal rows are the forces' sum over the mass.
+            let n_active = t.contacts.iter().filter(|c| c.active).count();
+            if n_active == 0 {
+                b.rows_mut(row0, dim).fill(0.0);
+                return;
+            }
+            let mut centroid = Vector3::zeros();
+            let mut centre_velocity = Vector3::zeros();
+            for (c, wc) in t.contacts.iter().zip(&t.wheel_centers) {
+                if c.active {
+                    centroid += c.point;
+                    centre_velocity += Vector3::new(wc.twist[0], wc.twist[1], wc.twist[2]);
+                }
+            }
+            centroid /= n_active as f64;
+            centre_velocity /= n_active as f64;
+            // The stand pose's offset, turned with the trunk's yaw.
+            let yaw = yaw_of(&t.base.world_from_frame.rotation);
+            let off = inp.constants.com_offset;
+            centroid.x += yaw.cos() * off.x - yaw.sin() * off.y;
+            centroid.y += yaw.sin() * off.x + yaw.cos() * off.y;
+            let com = t.data.com;
+            let com_velocity = &t.data.com_jacobian * &t.v;
+            let e = Vector3::new(centroid.x - com.x, centroid.y - com.y, 0.0);
+            let beyond = (1.0 - s.com.deadband_m / e.norm().max(1e-12)).max(0.0);
+            let e = Planner::clip(e * beyond, s.com.max_error_m);
+            let inv_m = 1.0 / model.total_mass();
+            for axis in 0..2 {
+                for i in 0..inp.layout.n_contacts() {
+                    a[(row0 + axis, inp.layout.force(i).start + axis)] = inv_m;
+                }
+                b[row0 + axis] = s.com.kp * e[axis] + s.com.kd * (centre_velocity[axis] - com_velocity[axis]);
             }
         }
         TaskKind::WheelSpin => {

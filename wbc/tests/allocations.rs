@@ -124,7 +124,7 @@ fn a_weighted_tick_allocates_only_inside_its_clarabel_solve() {
         fill_task(kind, &inp, r0, &mut rows.a, &mut rows.b);
     }
     let mut wqp = Wqp::new(&robot, &s, &st, &rows);
-    let weights = [100.0, 20.0, 10.0, 1.0, 5.0, 0.01, 1e-3, 1e-3, 1.0];
+    let weights = TaskKind::ALL.map(|k| k.weight(&s));
     wqp.solve(&robot, &s, &tick, &skid, &rows, &weights).unwrap();
     wqp.solve(&robot, &s, &tick, &skid, &rows, &weights).unwrap();
     let before = allocations();

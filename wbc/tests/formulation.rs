@@ -261,6 +261,39 @@ fn a_binding_inequality_sends_the_qp_to_clarabel() {
     }
 }
 
+#[test]
+fn the_com_task_rows_are_the_centre_of_mass_acceleration_from_finite_differences() {
+    // The rows say `(1/m) sum f_xy = c''_xy` (Newton for the whole robot, which the base rows of
+    // the equations of motion impose). Check it on a solved tick: c'' by central differences
+    // of the CoM velocity `J_com(q(t)) v(t)` along the solution, against the rows' value.
+    let (robot, ctrl, _, q, v) = solved_tick(Mode::Weighted, WbcSettings::default(), 0.2);
+    let model = &robot.model;
+    let x = ctrl.solution();
+    let vdot = x.rows(0, model.nv()).into_owned();
+    let mut data = Data::new(model);
+    let h = 1e-5;
+    let mut com_velocity = |dt: f64| {
+        let mut qh = q.clone();
+        integrate(model, &q, &v, dt, &mut qh).unwrap();
+        let vh = &v + &vdot * dt;
+        wqm_models::jacobian_center_of_mass(model, &mut data, &qh).unwrap() * vh
+    };
+    let fd = (com_velocity(h) - com_velocity(-h)) / (2.0 * h);
+    let rows = ctrl.task_rows();
+    let r = rows.range[TaskKind::Com as usize].clone();
+    assert_eq!(r.len(), 2);
+    let value = rows.a.rows(r.start, 2) * x;
+    for axis in 0..2 {
+        assert!((value[axis] - fd[axis]).abs() < 1e-4 * (1.0 + fd.norm()), "axis {axis}: rows {} against {}", value[axis], fd[axis]);
+    }
+    // The vertical part follows the same law: sum f_z / m - g.
+    let fz: f64 = (0..ctrl.layout().n_contacts()).map(|i| x[ctrl.layout().force(i).start + 2]).sum();
+    let az = fz / model.total_mass() + model.gravity.z;
+    assert!((az - fd.z).abs() < 1e-4 * (1.0 + fd.norm()), "vertical {az} against {}", fd.z);
+    // And the task acts: it has a nonzero target on this tick (the arm out of its stand pose).
+    assert!(rows.b.rows(r.start, 2).norm() > 0.0);
+}
+
 /// One tick with a target 3 m behind whose gripper points backward: the plan turns half a
 /// revolution (the wheels slide where the controller skid-steers).
 fn half_turn_tick(mode: Mode, settings: WbcSettings) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
