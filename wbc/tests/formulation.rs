@@ -221,14 +221,21 @@ fn the_direct_solve_is_the_optimum_clarabel_finds_when_no_inequality_binds() {
     }
 }
 
+/// Default settings with a trunk posture task asking for far more angular acceleration than
+/// the torques give.
+fn overdemanding_trunk() -> WbcSettings {
+    let mut s = WbcSettings::default();
+    s.trunk.kp_rot = 1e6;
+    s.trunk.kd_rot = 1e5;
+    s
+}
+
 #[test]
 fn a_binding_inequality_sends_the_qp_to_clarabel() {
     // The trunk asks for more angular acceleration than the torque limits give: the
     // equality-constrained optimum breaks a torque limit, so the direct solve is declined and
     // Clarabel's solution (with the limit active) is the tick's, as with `direct_first` off.
-    let mut s = WbcSettings::default();
-    s.trunk.kp_rot = 1e6;
-    s.trunk.kd_rot = 1e5;
+    let mut s = overdemanding_trunk();
     s.hqp.speculative_first_level = false;
     for mode in [Mode::Weighted, Mode::Hierarchical] {
         let (direct, tau_d, clarabel, tau_c) = direct_and_clarabel(mode, s.clone(), 1.3);
@@ -613,10 +620,7 @@ fn skipping_the_first_level_when_its_tasks_are_met_exactly_keeps_the_optimum_of_
 
 #[test]
 fn a_first_level_that_cannot_be_met_exactly_is_solved_after_all() {
-    // A trunk posture task asking for far more angular acceleration than the torques give.
-    let mut s = WbcSettings::default();
-    s.trunk.kp_rot = 1e6;
-    s.trunk.kd_rot = 1e5;
+    let mut s = overdemanding_trunk();
     s.hqp.speculative_first_level = true;
     let mut full = s.clone();
     full.hqp.speculative_first_level = false;
