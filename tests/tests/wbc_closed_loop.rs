@@ -130,13 +130,6 @@ fn settings() -> WbcSettings {
     s
 }
 
-/// [`settings`] with skid steering in both controllers (the hierarchy's default is without).
-fn skid_settings() -> WbcSettings {
-    let mut s = settings();
-    s.skid.hierarchical = true;
-    s
-}
-
 /// The EE pose the simulator starts from (the stand pose).
 fn start_ee() -> SE3 {
     let robot = Robot::wqm().unwrap();
@@ -234,7 +227,7 @@ fn reach_aside(mode: Mode) {
     let start = start_ee();
     let target = SE3::new(start.rotation, start.translation + Vector3::new(0.0, 3.0, 0.0));
     for offset in STARTS {
-        let r = run_from(mode, skid_settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
+        let r = run_from(mode, settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
         let (e_p, e_r) = mean_errors(&r, 24.0);
         eprintln!(
             "{mode:?} aside from {offset:?}: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
@@ -253,7 +246,7 @@ fn turn_around(mode: Mode) {
     let back = wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, std::f64::consts::PI)) * start.rotation;
     let target = SE3::new(back, start.translation + Vector3::new(-3.0, 0.0, 0.0));
     for offset in STARTS {
-        let r = run_from(mode, skid_settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
+        let r = run_from(mode, settings(), offset, 25.0, command_with_schedule(start, target, 0.5), None);
         let (e_p, e_r) = mean_errors(&r, 24.0);
         eprintln!(
             "{mode:?} turn around from {offset:?}: failed {:?} fallbacks {} base moved {:?}, final error {e_p:.4} m {e_r:.4} rad",
@@ -332,8 +325,8 @@ fn hqp_survives_a_50_n_push() {
 }
 
 // A target to the side asks for a quarter turn: the robot turns by skid steering (the wheels
-// slide, see wqm_wbc::skid), drives, and manipulates. Both controllers with skid steering on
-// (the hierarchy's default is off; see `skid.hierarchical`), each from the three [`STARTS`].
+// slide, see wqm_wbc::skid), drives, and manipulates. Both controllers on their defaults (skid
+// steering on in both), each from the three [`STARTS`].
 //
 // With `wheel_placement.weight` at its old 5 the weighted controller completed it from some
 // starts only. Measured from eight starts (the stand pose and seven with one joint moved by
@@ -357,13 +350,14 @@ fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Weighted);
 }
 
-// The hierarchy with skid steering (opt-in) does not turn reliably. Measured, starts moved by
-// 1 µrad at one of four joints: the quarter turn failed from 2 of 3 (a fall, or fallback
-// ticks), the half turn fell from 4 of 4 (the stand pose itself passes both). Without skid
-// steering (its default) it turns only as far as its legs twist, and both turns end in a
-// collision (quarter turn: the EE at 11.8 s; half turn: the base at 18.5 s).
+// The hierarchy solves its sliding ticks as the weighted controller's one QP
+// (`skid.hierarchy_turns = "weighted"`, the default). Measured from the eight starts above:
+// the quarter turn and the half turn succeed from 8 of 8 each (0.6-0.9 cm, 0.006-0.008 rad at
+// the end). With its levels on sliding ticks (`"levels"`) the quarter turn succeeded from 5 of
+// 8 (the EE or the base hit the ground at 2.4-3.9 s) and the half turn fell from 4 of 4
+// starts moved by 1 µrad; on rolling contacts only (`skid.hierarchical = false`) it turns only
+// as far as its legs twist, and both turns end in a collision.
 #[test]
-#[ignore = "the hierarchy with skid steering turns by luck: it fails from most starts moved by 1 µrad (issue 4)"]
 fn hqp_reaches_a_target_three_metres_to_the_side_by_turning() {
     reach_aside(Mode::Hierarchical);
 }
@@ -374,7 +368,6 @@ fn wqp_turns_around_to_a_target_behind_pointing_backward() {
 }
 
 #[test]
-#[ignore = "the hierarchy with skid steering turns by luck: it fails from most starts moved by 1 µrad (issue 4)"]
 fn hqp_turns_around_to_a_target_behind_pointing_backward() {
     turn_around(Mode::Hierarchical);
 }

@@ -11,7 +11,7 @@ use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::plan::{Planner, References};
 use crate::qp::SolveFailure;
-use crate::settings::WbcSettings;
+use crate::settings::{HierarchyTurns, WbcSettings};
 use crate::skid::Skid;
 use crate::tasks::{fill_task, torque_row, Structure, TaskConstants, TaskInput, TaskKind, N_TASKS};
 
@@ -136,7 +136,9 @@ fn status_name(s: clarabel::solver::SolverStatus) -> &'static str {
 
 enum Problem {
     Weighted(Box<Wqp>),
-    Hierarchical(Box<Hqp>),
+    /// The hierarchy, and the weighted QP it solves while the wheels slide
+    /// (`skid.hierarchy_turns = "weighted"`, with `skid.hierarchical`).
+    Hierarchical(Box<Hqp>, Option<Box<Wqp>>),
 }
 
 /// A whole-body QP controller for the 6D EE task; implements [`Controller`].
@@ -174,7 +176,11 @@ impl WbcController {
         let task_rows = TaskRows::new(robot, &st, &phys);
         let problem = match mode {
             Mode::Weighted => Problem::Weighted(Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
-            Mode::Hierarchical => Problem::Hierarchical(Box::new(Hqp::new(robot, &settings, &st, &task_rows))),
+            Mode::Hierarchical => Problem::Hierarchical(
+                Box::new(Hqp::new(robot, &settings, &st, &task_rows)),
+                (settings.skid.enabled && settings.skid.hierarchical && settings.skid.hierarchy_turns == HierarchyTurns::Weighted)
+                    .then(|| Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
+            ),
         };
         let phase = PhaseVariable {
             mu: settings.phase.mu_arm_spans * robot.spec.arm_span_m,
@@ -362,7 +368,14 @@ impl WbcController {
                     self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
                 }
             }
-            Problem::Hierarchical(h) => {
+            Problem::Hierarchical(_, Some(w)) if self.skid.sliding => {
+                let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
+                note(0, &r, false);
+                if failed.is_none() {
+                    self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
+                }
+            }
+            Problem::Hierarchical(h, _) => {
                 let end = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
                 match end {
                     HqpEnd::Complete => {}
@@ -381,7 +394,8 @@ impl WbcController {
         self.status.direct_qps = direct_qps;
         self.status.direct_declined = match &self.problem {
             Problem::Weighted(w) => w.declined,
-            Problem::Hierarchical(h) => h.declined,
+            Problem::Hierarchical(_, Some(w)) if self.skid.sliding => w.declined,
+            Problem::Hierarchical(h, _) => h.declined,
         };
         self.status.solve_time_s = solve_time;
         self.status.solver_status = status_name(last_status);

@@ -27,7 +27,7 @@ use wqm_models::Robot;
 use crate::kinematics::TickData;
 use crate::layout::Layout;
 use crate::qp::{ConeRows, DirectDecline, FixedQp, SolveFailure, SolveReport};
-use crate::settings::{ConeKind, WbcSettings};
+use crate::settings::{ConeKind, HierarchyTurns, WbcSettings};
 use crate::skid::Skid;
 use crate::tasks::{task_columns, torque_row, Structure, TaskKind, N_TASKS};
 
@@ -535,8 +535,9 @@ impl Hqp {
         let mut above: Vec<TaskKind> = Vec::new();
         for (li, names) in s.hqp.levels.iter().enumerate() {
             let layout = if li == 0 { with_slacks } else { phys };
-            // Without skid steering the wheel speed rows are always zero: leave them out.
-            let sliding = s.skid.enabled && s.skid.hierarchical;
+            // Without skid steering the wheel speed rows are always zero: leave them out. (With
+            // weighted turns the controller gives sliding ticks to its weighted QP.)
+            let sliding = s.skid.enabled && s.skid.hierarchical && s.skid.hierarchy_turns == HierarchyTurns::Levels;
             let tasks: Vec<TaskKind> =
                 names.iter().filter_map(|n| TaskKind::from_name(n)).filter(|k| sliding || *k != TaskKind::WheelSpin).collect();
             let carried_cols: Vec<Vec<bool>> = above

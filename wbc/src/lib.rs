@@ -47,7 +47,7 @@ pub use controller::{Mode, SolverOutcome, WbcController, WbcStatus};
 pub use error::WbcError;
 pub use layout::Layout;
 pub use settings::{
-    ConeKind, ContactSettings, DriveSettings, EeSettings, FallbackSettings, HqpSettings, JointTaskSettings, LimitSettings,
+    ConeKind, ContactSettings, DriveSettings, EeSettings, FallbackSettings, HierarchyTurns, HqpSettings, JointTaskSettings, LimitSettings,
     PhaseSettings, SkidSettings, SolverSettings, StanceHeading, TorqueSettings, TrunkReference, TrunkSettings, WbcSettings, WheelPlacementSettings, TASK_NAMES,
 };
 pub use tasks::TaskKind;

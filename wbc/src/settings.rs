@@ -187,6 +187,24 @@ pub enum StanceHeading {
     ShorterTurn,
 }
 
+/// How the hierarchical controller solves a tick on which the wheels slide (skid steering).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HierarchyTurns {
+    /// As one weighted QP, the weighted controller's tick with its weights (the `com` task
+    /// included); strict priorities again once the wheels roll. With strict levels a sliding
+    /// tick leaves the contact forces to the task level, which drives the normal forces of two
+    /// diagonal wheels to their floor to make the yaw moment, and a torque limit that binds
+    /// there is met by moving the arm, whose stow posture ranks below. Measured on the turns
+    /// to a target 3 m to the side and 3 m behind, each from 8 starts (the stand pose and 7
+    /// with one joint moved by 1 µrad): 8 of 8 each, 0.6-0.9 cm and 0.006-0.008 rad at the end,
+    /// against 5 of 8 for `levels` on the quarter turn.
+    #[default]
+    Weighted,
+    /// With the hierarchy's levels, the sliding contacts in every level's physics.
+    Levels,
+}
+
 /// How the planner makes the trunk reference.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -384,18 +402,17 @@ pub struct SkidSettings {
     /// Turn by skid steering in the weighted controller (default true; false keeps rolling
     /// contacts throughout, so the trunk turns only as far as its legs twist).
     pub enabled: bool,
-    /// ... and in the hierarchical controller too (default false: on `random_around`, 200
-    /// trials, seed 0, the hierarchy with skid steering reached more targets, 86.9 % against
-    /// 76.0 %, but fell in 20 % of the trials, most in turns in place, against none without).
-    /// In those turns the trunk's yaw swings by about 0.4 rad either way around the wheels'
-    /// at about 1 Hz; the weighted controller's trunk swings too, and mostly survives it.
-    /// Halving `max_yaw_rate_rad_s` kept the hierarchy standing (98.3 % of the first 60
-    /// trials) but left turns unfinished (d_p 0.323 m against 0.123 m). The swing comes from
-    /// the wheel placement task; with `wheel_placement.rotating_target` the hierarchy with
-    /// skid steering succeeded in 97.5 % of the 200 trials (d_p 0.115 m, d_theta 0.082 rad).
-    /// Its closed-loop turns are not yet reliable either way: the half turn from the stand
-    /// pose succeeds, but from each of four starts with one joint moved by 1 µrad it falls.
+    /// ... and in the hierarchical controller too (default true). Measured with
+    /// `hierarchy_turns = "weighted"` (the default), against the hierarchy on rolling contacts
+    /// (`false`, the default before), seed 0, decimation 4: `loco_mani` (20 trials) 70 %
+    /// success against 20 % (the weighted controller: 80 %); `random_around` (200 trials)
+    /// 100 % success both, 82.0 % of the targets reached against 76.0 %, d_p 0.145 m against
+    /// 0.270 m, d_theta 0.099 rad against 0.338 rad, nominal deviation 0.289 m against
+    /// 0.675 m, at 200 W against 17 W (the wheels slip). With `hierarchy_turns = "levels"` the hierarchy fell in 20 % of the
+    /// `random_around` trials, most in turns in place, and failed 70 % of `loco_mani`'s.
     pub hierarchical: bool,
+    /// How the hierarchy solves the ticks on which the wheels slide (default `weighted`).
+    pub hierarchy_turns: HierarchyTurns,
     /// Sliding starts when the plan's remaining turn exceeds this, rad (default 0.3).
     pub enter_yaw_error_rad: f64,
     /// ... and ends when it falls below this, rad (default 0.08).
@@ -434,7 +451,8 @@ impl Default for SkidSettings {
     fn default() -> Self {
         Self {
             enabled: true,
-            hierarchical: false,
+            hierarchical: true,
+            hierarchy_turns: HierarchyTurns::Weighted,
             enter_yaw_error_rad: 0.3,
             exit_yaw_error_rad: 0.08,
             min_phase_d: 0.5,
@@ -530,6 +548,19 @@ pub struct HqpSettings {
     /// 2 QPs instead of 3 in the manipulation phase, a tick 41 % shorter) `random_around`
     /// (200 trials, seed 0, decimation 4) reached 58.0 % of the targets against 76.0 %, with
     /// d_p 0.366 m against 0.270 m and d_theta 0.400 rad against 0.338 rad.
+    /// `com` is in no level by default. Measured with skid steering on, on the turn to a target
+    /// 3 m to the side from 8 starts (the stand pose and 7 with one joint moved by 1 µrad), and
+    /// on `loco_mani` (20 trials, seed 0, decimation 4):
+    /// - beside `trunk_posture`: `loco_mani` 0 % success (without skid steering);
+    /// - in the task level: the turn falls from every start within 2.2 s. Strictly above the
+    ///   stow posture, the level moves the CoM with the arm (`arm_j1` at its limit in 0.5 s);
+    /// - with `arm_stow` in the third level: no fall from any start, but every turn ends
+    ///   5.6-10.7 cm off the target (the turn ends 0.27 rad short once the legs untwist, the
+    ///   drive stops short of the stance and the arm meets its limits); `loco_mani` 30 % as
+    ///   without it, most failures again in the turns at 4-7 s;
+    /// - `arm_stow` moved into the task level: without `com` no turn survives (the trunk slides
+    ///   off at about 1 m/s); with it 1 of 8 (the EE hits the ground at 10-11 s, when sliding
+    ///   starts again in the manipulation phase), with the regularisation there too also 1 of 8.
     pub levels: Vec<Vec<String>>,
     /// Phase offset `a` of the phase-scaled tasks (`ee_pose` by `1 - D`, `arm_stow` by `D`,
     /// each ramped as `(x - a) / (1 - a)` and floored at 0), in both controllers (default

@@ -9,7 +9,7 @@ use wqm_models::{
 };
 use wqm_wbc::kinematics::TickData;
 use wqm_wbc::formulation::RowGroup;
-use wqm_wbc::{Mode, SolverOutcome, TaskKind, WbcController, WbcSettings};
+use wqm_wbc::{HierarchyTurns, Mode, SolverOutcome, TaskKind, WbcController, WbcSettings};
 
 /// A standing configuration with some joint motion and a deterministic pseudo-random velocity.
 fn state(robot: &Robot) -> (DVector<f64>, DVector<f64>) {
@@ -319,9 +319,10 @@ fn half_turn_tick(mode: Mode, settings: WbcSettings) -> (Robot, WbcController, V
     (robot, ctrl, tau, q, v)
 }
 
-fn check_sliding_physics(mode: Mode) {
+fn check_sliding_physics(mode: Mode, turns: HierarchyTurns) {
     let mut s = WbcSettings::default();
     s.skid.hierarchical = true;
+    s.skid.hierarchy_turns = turns;
     let (robot, ctrl, tau, q, v) = half_turn_tick(mode, s.clone());
     assert!(ctrl.status().skidding, "{mode:?}: a turn of half a revolution must slide the wheels");
     let layout = *ctrl.layout();
@@ -366,17 +367,47 @@ fn check_sliding_physics(mode: Mode) {
 
 #[test]
 fn a_sliding_wqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_motion() {
-    check_sliding_physics(Mode::Weighted);
+    check_sliding_physics(Mode::Weighted, HierarchyTurns::Weighted);
 }
 
 #[test]
 fn a_sliding_hqp_tick_carries_coulomb_friction_and_satisfies_the_equations_of_motion() {
-    check_sliding_physics(Mode::Hierarchical);
+    check_sliding_physics(Mode::Hierarchical, HierarchyTurns::Weighted);
+    check_sliding_physics(Mode::Hierarchical, HierarchyTurns::Levels);
 }
 
 #[test]
-fn by_default_the_hierarchy_turns_on_rolling_contacts() {
+fn a_sliding_hierarchy_tick_is_the_weighted_controllers_tick_unless_its_levels_are_asked_for() {
+    let mut s = WbcSettings::default();
+    s.skid.hierarchical = true;
+    let (_, wqp, tau_w, ..) = half_turn_tick(Mode::Weighted, s.clone());
+    let (_, hqp, tau_h, ..) = half_turn_tick(Mode::Hierarchical, s.clone());
+    assert!(wqp.status().skidding && hqp.status().skidding);
+    assert_eq!(hqp.status().qps, 1, "{:?}", hqp.status());
+    let (xw, xh) = (wqp.solution(), hqp.solution());
+    assert!((xw - xh).norm() <= 1e-9 * (1.0 + xw.norm()), "solutions differ by {}", (xw - xh).norm());
+    for (a, b) in tau_w.iter().zip(&tau_h) {
+        assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs()), "torques {a} and {b}");
+    }
+    // With its levels the hierarchy solves more than one QP, to another optimum.
+    s.skid.hierarchy_turns = HierarchyTurns::Levels;
+    let (_, levels, ..) = half_turn_tick(Mode::Hierarchical, s);
+    assert!(levels.status().skidding && levels.status().qps >= 2, "{:?}", levels.status());
+    assert!((levels.solution() - xw).norm() > 1e-6 * (1.0 + xw.norm()));
+    // Once the wheels roll, the hierarchy is strict again (the standing tick: several QPs).
+    let mut s = WbcSettings::default();
+    s.skid.hierarchical = true;
+    let (_, rolling, ..) = solved_tick(Mode::Hierarchical, s, 0.2);
+    assert!(!rolling.status().skidding && rolling.status().qps >= 2, "{:?}", rolling.status());
+}
+
+#[test]
+fn by_default_the_hierarchy_skid_steers_and_without_skid_hierarchical_it_turns_on_rolling_contacts() {
     let (.., ctrl, _, _, _) = half_turn_tick(Mode::Hierarchical, WbcSettings::default());
+    assert!(ctrl.status().skidding);
+    let mut s = WbcSettings::default();
+    s.skid.hierarchical = false;
+    let (.., ctrl, _, _, _) = half_turn_tick(Mode::Hierarchical, s);
     assert!(!ctrl.status().skidding);
 }
 
