@@ -6,7 +6,9 @@
 //! hierarchy that solves its first level's QP every tick (`hqp.speculative_first_level` off),
 //! and a weighted tick whose wheels slide (skid steering), where a torque limit binds on part
 //! of the sway: there the direct solve is tried and declined, then Clarabel solves (the bench
-//! prints how many QPs were solved directly), against Clarabel alone (`wqp_sliding_clarabel`).
+//! prints how many QPs were solved directly), against Clarabel alone (`wqp_sliding_clarabel`);
+//! the hierarchy on that tick (`hqp_sliding`: the weighted QP it solves while the wheels slide;
+//! `hqp_sliding_levels`: its levels).
 //! Run:
 //! `cargo bench -p wqm-wbc --bench wbc_tick`.
 //!
@@ -40,6 +42,10 @@ fn benches(c: &mut Criterion) {
         // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
         ("wqp_sliding", Mode::Weighted, false, None, behind),
         ("wqp_sliding_clarabel", Mode::Weighted, false, None, behind),
+        // The hierarchy on the same tick: one weighted QP (`skid.hierarchy_turns`, default),
+        // or its levels with sliding contacts.
+        ("hqp_sliding", Mode::Hierarchical, false, None, behind),
+        ("hqp_sliding_levels", Mode::Hierarchical, false, None, behind),
         // Regularisation weighted inside the task level instead of a level of its own: one QP
         // fewer, at a cost in tracking (see the default levels' doc in `HqpSettings`).
         (
@@ -62,6 +68,9 @@ fn benches(c: &mut Criterion) {
         let clarabel = rebuild || name.ends_with("_clarabel");
         s.solver.direct_first = !clarabel;
         s.hqp.speculative_first_level = name != "hqp_full_first_level";
+        if name == "hqp_sliding_levels" {
+            s.skid.hierarchy_turns = wqm_wbc::HierarchyTurns::Levels;
+        }
         let (mut ctrl, mut q, mut v) = common::started(&robot, mode, s, &q0);
         let mut tau = vec![0.0; 22];
         let mut k = 0u64;
@@ -78,7 +87,7 @@ fn benches(c: &mut Criterion) {
         });
         // The bench measures what its name says.
         let st = ctrl.status();
-        assert_eq!(st.skidding, name.starts_with("wqp_sliding"), "{name}: skidding {}", st.skidding);
+        assert_eq!(st.skidding, name.contains("_sliding"), "{name}: skidding {}", st.skidding);
         assert!(st.fallback.is_none(), "{name}: {:?}", st.fallback);
         // Standing, nothing binds: every QP solved directly. Sliding, a torque limit binds on
         // part of the sway: there the direct solve is tried, declined, and Clarabel solves.
@@ -86,7 +95,7 @@ fn benches(c: &mut Criterion) {
         eprintln!("{name}: {direct} of {qps} QPs solved directly");
         if clarabel {
             assert_eq!(direct, 0, "{name}");
-        } else if !name.starts_with("wqp_sliding") {
+        } else if !name.contains("_sliding") {
             assert_eq!(direct, qps, "{name}: {st:?}");
         }
     }
