@@ -251,11 +251,13 @@ fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
 fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
     let s: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/train.toml")).unwrap();
     s.imitation.validate().unwrap();
-    let d = &s.imitation.expert_wbc.drive;
+    let e = &s.imitation.expert_wbc;
+    let d = &e.drive;
     assert_eq!(d.reference, wqm_wbc::TrunkReference::Feedback);
-    assert_eq!(d.stance_heading, wqm_wbc::StanceHeading::ShorterTurn);
-    assert!(d.reach_yaw_rad >= std::f64::consts::PI, "reach by distance alone: {}", d.reach_yaw_rad);
-    assert!(!s.imitation.expert_wbc.skid.enabled, "the expert trained without skid steering");
+    assert_eq!(d.stance_heading, wqm_wbc::StanceHeading::Target);
+    assert_eq!(d.reach_yaw_rad, 1.2, "the turning planner");
+    assert!(!e.skid.enabled, "the expert trained without skid steering");
+    assert_eq!((e.com.weight, e.solver.direct_first, e.wheel_placement.weight), (30.0, true, 5.0));
     assert_eq!((s.imitation.rounds, s.seed, s.envs), (100, 1, 32));
 }
 
