@@ -352,7 +352,7 @@ fn wqp_reaches_a_target_three_metres_to_the_side_by_turning() {
 
 // The hierarchy solves its sliding ticks as the weighted controller's one QP
 // (`skid.hierarchy_turns = "weighted"`, the default). Measured from the eight starts above:
-// the quarter turn and the half turn succeed from 8 of 8 each (0.6-0.9 cm, 0.006-0.008 rad at
+// the quarter turn and the half turn succeed from 8 of 8 each (0.5-0.9 cm, 0.005-0.008 rad at
 // the end). With its levels on sliding ticks (`"levels"`) the quarter turn succeeded from 5 of
 // 8 (the EE or the base hit the ground at 2.4-3.9 s) and the half turn fell from 4 of 4
 // starts moved by 1 µrad; on rolling contacts only (`skid.hierarchical = false`) it turns only

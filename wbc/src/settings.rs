@@ -197,7 +197,7 @@ pub enum HierarchyTurns {
     /// diagonal wheels to their floor to make the yaw moment, and a torque limit that binds
     /// there is met by moving the arm, whose stow posture ranks below. Measured on the turns
     /// to a target 3 m to the side and 3 m behind, each from 8 starts (the stand pose and 7
-    /// with one joint moved by 1 µrad): 8 of 8 each, 0.6-0.9 cm and 0.006-0.008 rad at the end,
+    /// with one joint moved by 1 µrad): 8 of 8 each, 0.5-0.9 cm and 0.005-0.008 rad at the end,
     /// against 5 of 8 for `levels` on the quarter turn.
     #[default]
     Weighted,
