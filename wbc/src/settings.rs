@@ -408,8 +408,9 @@ pub struct SkidSettings {
     /// success against 20 % (the weighted controller: 80 %); `random_around` (200 trials)
     /// 100 % success both, 82.0 % of the targets reached against 76.0 %, d_p 0.145 m against
     /// 0.270 m, d_theta 0.099 rad against 0.338 rad, nominal deviation 0.289 m against
-    /// 0.675 m, at 200 W against 17 W (the wheels slip). With `hierarchy_turns = "levels"` the hierarchy fell in 20 % of the
-    /// `random_around` trials, most in turns in place, and failed 70 % of `loco_mani`'s.
+    /// 0.675 m, at 200 W against 17 W (the wheels slip). With `hierarchy_turns = "levels"`
+    /// the hierarchy fell in 20 % of the `random_around` trials, most in turns in place, and
+    /// failed 70 % of `loco_mani`'s.
     pub hierarchical: bool,
     /// How the hierarchy solves the ticks on which the wheels slide (default `weighted`).
     pub hierarchy_turns: HierarchyTurns,
@@ -548,9 +549,10 @@ pub struct HqpSettings {
     /// 2 QPs instead of 3 in the manipulation phase, a tick 41 % shorter) `random_around`
     /// (200 trials, seed 0, decimation 4) reached 58.0 % of the targets against 76.0 %, with
     /// d_p 0.366 m against 0.270 m and d_theta 0.400 rad against 0.338 rad.
-    /// `com` is in no level by default. Measured with skid steering on, on the turn to a target
-    /// 3 m to the side from 8 starts (the stand pose and 7 with one joint moved by 1 µrad), and
-    /// on `loco_mani` (20 trials, seed 0, decimation 4):
+    /// `com` is in no level by default. Measured with skid steering in the levels
+    /// (`skid.hierarchy_turns = "levels"`), on the turn to a target 3 m to the side from 8
+    /// starts (the stand pose and 7 with one joint moved by 1 µrad), and on `loco_mani` (20
+    /// trials, seed 0, decimation 4):
     /// - beside `trunk_posture`: `loco_mani` 0 % success (without skid steering);
     /// - in the task level: the turn falls from every start within 2.2 s. Strictly above the
     ///   stow posture, the level moves the CoM with the arm (`arm_j1` at its limit in 0.5 s);
