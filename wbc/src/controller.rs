@@ -360,33 +360,29 @@ impl WbcController {
             Err(e) => add_failure(&mut failed, format_args!("QP {level}: {e:?}")),
         };
         let n = self.phys.n();
-        match &mut self.problem {
-            Problem::Weighted(w) => {
-                let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
-                note(0, &r, false);
-                if failed.is_none() {
-                    self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
+        // The weighted QP: the weighted controller's, or the hierarchy's while the wheels slide.
+        let (weighted, hierarchy) = match &mut self.problem {
+            Problem::Weighted(w) => (Some(w), None),
+            Problem::Hierarchical(_, Some(w)) if self.skid.sliding => (Some(w), None),
+            Problem::Hierarchical(h, _) => (None, Some(h)),
+        };
+        if let Some(w) = weighted {
+            let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
+            note(0, &r, false);
+            if failed.is_none() {
+                self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
+            }
+        } else if let Some(h) = hierarchy {
+            let end = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
+            match end {
+                HqpEnd::Complete => {}
+                HqpEnd::Truncated(_) => truncated = failed.take(),
+                HqpEnd::Failed => {
+                    failed.get_or_insert_with(|| "hierarchy failed".to_string());
                 }
             }
-            Problem::Hierarchical(_, Some(w)) if self.skid.sliding => {
-                let r = w.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights);
-                note(0, &r, false);
-                if failed.is_none() {
-                    self.solution.as_mut_slice().copy_from_slice(&w.qp.solution()[..n]);
-                }
-            }
-            Problem::Hierarchical(h, _) => {
-                let end = h.solve(&self.robot, settings, &self.tick, &self.skid, &self.task_rows, &weights, &active, &mut note);
-                match end {
-                    HqpEnd::Complete => {}
-                    HqpEnd::Truncated(_) => truncated = failed.take(),
-                    HqpEnd::Failed => {
-                        failed.get_or_insert_with(|| "hierarchy failed".to_string());
-                    }
-                }
-                if failed.is_none() {
-                    self.solution.copy_from(h.solution());
-                }
+            if failed.is_none() {
+                self.solution.copy_from(h.solution());
             }
         }
         self.status.iterations = iterations;
