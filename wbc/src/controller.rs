@@ -178,8 +178,7 @@ impl WbcController {
             Mode::Weighted => Problem::Weighted(Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
             Mode::Hierarchical => Problem::Hierarchical(
                 Box::new(Hqp::new(robot, &settings, &st, &task_rows)),
-                (settings.skid.enabled && settings.skid.hierarchical && settings.skid.hierarchy_turns == HierarchyTurns::Weighted)
-                    .then(|| Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
+                (settings.skid.in_hierarchy() == Some(HierarchyTurns::Weighted)).then(|| Box::new(Wqp::new(robot, &settings, &st, &task_rows))),
             ),
         };
         let phase = PhaseVariable {
@@ -197,7 +196,7 @@ impl WbcController {
             planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base),
             constants,
             skid: Skid::new(robot.ids.wheel.len()),
-            skid_allowed: settings.skid.enabled && (mode == Mode::Weighted || settings.skid.hierarchical),
+            skid_allowed: if mode == Mode::Weighted { settings.skid.enabled } else { settings.skid.in_hierarchy().is_some() },
             tick: TickData::new(robot)?,
             task_rows,
             problem,

@@ -537,7 +537,7 @@ impl Hqp {
             let layout = if li == 0 { with_slacks } else { phys };
             // Without skid steering the wheel speed rows are always zero: leave them out. (With
             // weighted turns the controller gives sliding ticks to its weighted QP.)
-            let sliding = s.skid.enabled && s.skid.hierarchical && s.skid.hierarchy_turns == HierarchyTurns::Levels;
+            let sliding = s.skid.in_hierarchy() == Some(HierarchyTurns::Levels);
             let tasks: Vec<TaskKind> =
                 names.iter().filter_map(|n| TaskKind::from_name(n)).filter(|k| sliding || *k != TaskKind::WheelSpin).collect();
             let carried_cols: Vec<Vec<bool>> = above

@@ -448,6 +448,14 @@ pub struct SkidSettings {
     pub min_slip_speed_mps: f64,
 }
 
+impl SkidSettings {
+    /// How the hierarchy turns when skid steering applies to it (`enabled` and `hierarchical`),
+    /// or `None` when it keeps rolling contacts.
+    pub fn in_hierarchy(&self) -> Option<HierarchyTurns> {
+        (self.enabled && self.hierarchical).then_some(self.hierarchy_turns)
+    }
+}
+
 impl Default for SkidSettings {
     fn default() -> Self {
         Self {
