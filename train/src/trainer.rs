@@ -44,6 +44,13 @@ pub struct TrainSettings {
     /// Observation terms appended to the seed's (default none; `["base_lin_vel"]` gives the
     /// policy the estimated base velocity the WBC uses).
     pub observation_extra: Vec<wqm_policy::ObsKind>,
+    /// Observation terms taken out of the seed's (default none). `["last_action"]` keeps the
+    /// policy's own previous action out of its input: under imitation the previous action is
+    /// a near copy of the label (the expert's torques change little in 20 ms), which a
+    /// regression can learn instead of the state's consequences (the "copycat" shortcut of
+    /// behaviour cloning from histories, Wen et al. 2020; de Haan et al. 2019's causal
+    /// confusion).
+    pub observation_remove: Vec<wqm_policy::ObsKind>,
     /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
     pub steps_per_env: usize,
     /// Iterations (default 500).
@@ -82,6 +89,7 @@ impl Default for TrainSettings {
             kp_scale: 1.0,
             kd_scale: 1.0,
             observation_extra: Vec::new(),
+            observation_remove: Vec::new(),
             steps_per_env: 24,
             iterations: 500,
             checkpoint_every: 50,
@@ -393,8 +401,20 @@ impl Trainer {
         if !(settings.critic_warmup_lr > 0.0 && settings.critic_warmup_lr.is_finite()) {
             bail!("critic_warmup_lr = {}: expected a positive learning rate", settings.critic_warmup_lr);
         }
-        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty() {
+        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty()
+            || !settings.observation_remove.is_empty()
+        {
             let mut c = contract.config.clone();
+            for &name in &settings.observation_remove {
+                let before = c.observation.len();
+                c.observation.retain(|t| t.name != name);
+                if c.observation.len() == before {
+                    bail!("observation_remove: {name:?} is not in the observation (expected one of its terms)");
+                }
+                if settings.observation_extra.contains(&name) {
+                    bail!("observation_remove: {name:?} is also in observation_extra");
+                }
+            }
             for &name in &settings.observation_extra {
                 if c.observation.iter().any(|t| t.name == name) {
                     bail!("observation_extra: {name:?} is already in the observation");

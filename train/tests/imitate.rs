@@ -148,6 +148,27 @@ fn an_extra_observation_term_is_appended_to_the_contract_and_observed() {
 }
 
 #[test]
+fn an_observation_term_can_be_taken_out_of_the_contract() {
+    let robot = Robot::wqm().unwrap();
+    let plain = Trainer::new(&robot, small(0)).unwrap();
+    let n = plain.contract().joint_map.len();
+    let settings = TrainSettings { observation_remove: vec![wqm_policy::ObsKind::LastAction], observation_extra: vec![wqm_policy::ObsKind::BaseLinVel], ..small(0) };
+    let mut t = Trainer::new(&robot, settings).unwrap();
+    assert_eq!(t.contract().obs_dim, plain.contract().obs_dim - n + 3);
+    let deploy = t.export().unwrap().deploy;
+    assert!(!deploy.contains("last_action"), "{deploy}");
+    assert!(deploy.contains("base_lin_vel"), "{deploy}");
+    let od = t.contract().obs_dim;
+    assert_eq!(t.envs_mut().envs_mut()[0].observation().len(), od);
+    let absent = TrainSettings { observation_remove: vec![wqm_policy::ObsKind::EeTargetError], ..small(0) };
+    let e = Trainer::new(&robot, absent).unwrap_err().to_string();
+    assert!(e.contains("not in the observation"), "{e}");
+    let both = TrainSettings { observation_remove: vec![wqm_policy::ObsKind::BaseAngVel], observation_extra: vec![wqm_policy::ObsKind::BaseAngVel], ..small(0) };
+    let e = Trainer::new(&robot, both).unwrap_err().to_string();
+    assert!(e.contains("observation_extra"), "{e}");
+}
+
+#[test]
 fn the_tilt_limit_ends_imitation_episodes_as_failures() {
     let robot = Robot::wqm().unwrap();
     // The tilt agrees with the base orientation's rotation matrix, on a moving robot.
