@@ -113,6 +113,11 @@ pub struct ImitationSettings {
     /// Keep only the states the expert solved (default false: a fallback's torques are a label
     /// too).
     pub solved_labels_only: bool,
+    /// Standard deviation of Gaussian noise added to every acted action, expert's or policy's,
+    /// in action units (default 0: none). The labels stay the expert's on the state reached, so
+    /// the data set holds the way back from states next to the acted trajectory (DART, Laskey
+    /// et al. 2017).
+    pub action_noise: f64,
     /// What the loss measures (`torque`, the default, or `action`).
     pub loss: ImitationLoss,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
@@ -140,6 +145,7 @@ impl Default for ImitationSettings {
             std_after: 0.2,
             max_tilt_rad: std::f64::consts::PI,
             solved_labels_only: false,
+            action_noise: 0.0,
             loss: ImitationLoss::Torque,
             expert_wbc: WbcSettings::default(),
         }
@@ -165,6 +171,9 @@ impl ImitationSettings {
             if !(lr > 0.0 && lr <= self.learning_rate) {
                 return Err(format!("imitation.learning_rate_final = {lr}: expected a positive rate at most learning_rate ({})", self.learning_rate));
             }
+        }
+        if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
+            return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
         }
         if !(self.std_after > 0.0 && self.std_after.is_finite()) {
             return Err(format!("imitation.std_after = {}: expected a positive standard deviation", self.std_after));
@@ -426,6 +435,8 @@ pub struct Imitation {
     /// The log.
     pub log: Vec<ImitationRow>,
     rng: ChaCha8Rng,
+    /// The acted actions' noise (its own stream: without noise the other draws are unchanged).
+    noise_rng: ChaCha8Rng,
 }
 
 impl std::fmt::Debug for Imitation {
@@ -446,7 +457,8 @@ impl Imitation {
             .collect::<Result<Vec<_>>>()?;
         let mut rng = ChaCha8Rng::seed_from_u64(trainer.settings.seed);
         rng.set_stream(2_000_000);
-        let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng };
+        let noise_rng = crate::trainer::stream(trainer.settings.seed, 2_000_001);
+        let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng, noise_rng };
         trainer.envs_mut().reset_all().map_err(anyhow::Error::msg)?;
         let beta = im.settings.beta(0);
         for (i, e) in trainer.envs().envs().iter().enumerate() {
@@ -475,6 +487,7 @@ impl Imitation {
             let mut mu = trainer.learner.actor_mean(&normed, &[], &[], n);
             let hold = trainer.hold_actions(&obs_raw, n);
             add_hold(&mut mu, &hold);
+            let noise: Vec<f32> = if s.action_noise > 0.0 { (0..n * ad).map(|_| (s.action_noise * crate::trainer::normal(&mut self.noise_rng)) as f32).collect() } else { Vec::new() };
             let expert_acts = &self.expert_acts;
             let results: Vec<Result<Labelled>> = trainer
                 .envs_mut()
@@ -485,8 +498,11 @@ impl Imitation {
                 .map(|(i, (env, expert))| {
                     let mut label = vec![0.0f32; ad];
                     let solved = expert.label(env, &contract, period, &mut label);
-                    let action = if expert_acts[i] { &label[..] } else { &mu[i * ad..(i + 1) * ad] };
-                    let mut out = env.step(action).map_err(anyhow::Error::msg)?;
+                    let mut action = if expert_acts[i] { label.clone() } else { mu[i * ad..(i + 1) * ad].to_vec() };
+                    if let Some(z) = noise.get(i * ad..(i + 1) * ad) {
+                        action.iter_mut().zip(z).for_each(|(a, z)| *a += z);
+                    }
+                    let mut out = env.step(&action).map_err(anyhow::Error::msg)?;
                     if out.episode.is_none() && env.trunk_tilt_rad() > s.max_tilt_rad {
                         out.episode = Some(env.abort_episode().map_err(anyhow::Error::msg)?);
                     }

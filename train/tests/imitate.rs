@@ -324,3 +324,33 @@ fn the_final_fit_lowers_the_loss_on_the_aggregate() {
     assert_ne!(t.export().unwrap().actor, before_actor, "the fit changed the exported actor");
     assert_eq!(im.samples(), 3 * 4 * 15);
 }
+
+#[test]
+fn action_noise_moves_the_visited_states_and_repeats_with_the_seed() {
+    let robot = Robot::wqm().unwrap();
+    let run = |noise: f64| {
+        let mut settings = small(4);
+        settings.imitation.rounds = 1;
+        settings.imitation.action_noise = noise;
+        let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+        let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+        // 15 of the episode's 30 steps: the state is mid-episode.
+        let rows = im.round(&mut t).unwrap().to_csv(false);
+        let obs = t.envs().envs()[0].observation().to_vec();
+        (rows, obs)
+    };
+    let (quiet, quiet_obs) = run(0.0);
+    let (noisy, noisy_obs) = run(0.1);
+    let (again, again_obs) = run(0.1);
+    assert_eq!(noisy, again, "same seed, same noise");
+    assert_eq!(noisy_obs, again_obs);
+    // Round 1 is acted by the expert alone: with noise its environments reach other states
+    // (and so other labels).
+    let moved = quiet_obs.iter().zip(&noisy_obs).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(moved > 1e-3, "the noise moved the state by {moved}");
+    assert_ne!(quiet, noisy);
+    let mut bad = small(0);
+    bad.imitation.action_noise = -0.1;
+    let e = Trainer::new(&robot, bad.clone()).and_then(|mut t| Imitation::new(&robot, &mut t, bad.imitation.clone()).map(|_| ())).unwrap_err().to_string();
+    assert!(e.contains("action_noise"), "{e}");
+}
