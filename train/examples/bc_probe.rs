@@ -48,6 +48,11 @@ fn main() -> anyhow::Result<()> {
             let out = t.envs_mut().envs_mut()[0].step(&a).map_err(anyhow::Error::msg)?;
             if episodes == 1 && (k % 10 == 0 || out.episode.is_some()) {
                 println!("step {k}: rms {rms:.4} worst joint {} err {:.4} label {:.4}", names[worst.0], worst.1, label[worst.0]);
+                if std::env::var("ARM").is_ok() {
+                    let (p, r) = t.envs().envs()[0].ee_error();
+                    let arm: Vec<String> = (0..names.len()).filter(|&j| group(j) == 1 || group(j) == 2).map(|j| format!("{}:{:+.3}/{:+.3}", &names[j][4..], a[j], label[j])).collect();
+                    println!("  ee error {p:.3} m {r:.3} rad; arm action/label {}", arm.join(" "));
+                }
             }
             if let Some(e) = out.episode {
                 println!("episode {ep} ended at {k}: failed {} success {}", e.failed, e.success);

@@ -1,6 +1,7 @@
 //! The WBC expert acting through the policy's PD (the imitation labels executed as actions):
 //! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
-//! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`).
+//! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
+//! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -33,7 +34,10 @@ fn main() -> anyhow::Result<()> {
     let mut env = Env::new(&robot, contract.clone(), settings, 7).map_err(anyhow::Error::msg)?;
     // REFERENCE=feedback: the trunk reference from the current state only (what a policy can
     // imitate); EXPERT=hqp: the hierarchical QP.
-    let mut wbc = wqm_wbc::WbcSettings::default();
+    let mut wbc = match std::env::var("WBC") {
+        Ok(path) => wqm_wbc::WbcSettings::from_toml_file(&path).map_err(|e| anyhow::anyhow!("{path}: {e}"))?,
+        Err(_) => wqm_wbc::WbcSettings::default(),
+    };
     if std::env::var("REFERENCE").is_ok_and(|r| r == "feedback") {
         wbc.drive.reference = wqm_wbc::TrunkReference::Feedback;
     }
@@ -44,6 +48,7 @@ fn main() -> anyhow::Result<()> {
     let mut a = vec![0.0f32; contract.joint_map.len()];
     let mut done = 0;
     let mut fails = 0;
+    let mut successes = 0;
     while done < episodes {
         let target = env.target();
         let ok = expert.label(&env, &contract, period, &mut a);
@@ -54,10 +59,11 @@ fn main() -> anyhow::Result<()> {
         if let Some(e) = out.episode {
             done += 1;
             fails += usize::from(e.failed);
+            successes += usize::from(e.success);
             println!("episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2})", e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z);
             expert.reset(&env);
         }
     }
-    println!("decimation {dec}: {fails}/{episodes} failed");
+    println!("decimation {dec}: {fails}/{episodes} failed, {successes}/{episodes} at the target");
     Ok(())
 }

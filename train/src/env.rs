@@ -395,6 +395,11 @@ impl Env {
         self.sim.terrain()
     }
 
+    /// The EE's distance to the target now: position (m) and rotation angle (rad).
+    pub fn ee_error(&self) -> (f64, f64) {
+        pose_error(&self.target, &self.sim.readout().world_from_ee)
+    }
+
     /// The current target in the world.
     pub fn target(&self) -> SE3 {
         self.target

@@ -120,6 +120,12 @@ pub struct ImitationSettings {
     pub action_noise: f64,
     /// What the loss measures (`torque`, the default, or `action`).
     pub loss: ImitationLoss,
+    /// Factor on the squared error of the arm's six actions in the loss (default 1). The
+    /// torque that turns the light arm toward its target is small next to a leg's (a wrist's
+    /// few tenths of a N m against tens on a knee), so at the fit's floor the part of the arm's
+    /// labels that corrects an EE error is under the fit's error; this buys the arm precision
+    /// at the legs' expense.
+    pub arm_loss_factor: f64,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -147,6 +153,7 @@ impl Default for ImitationSettings {
             solved_labels_only: false,
             action_noise: 0.0,
             loss: ImitationLoss::Torque,
+            arm_loss_factor: 1.0,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -171,6 +178,9 @@ impl ImitationSettings {
             if !(lr > 0.0 && lr <= self.learning_rate) {
                 return Err(format!("imitation.learning_rate_final = {lr}: expected a positive rate at most learning_rate ({})", self.learning_rate));
             }
+        }
+        if !(self.arm_loss_factor > 0.0 && self.arm_loss_factor.is_finite()) {
+            return Err(format!("imitation.arm_loss_factor = {}: expected a positive factor", self.arm_loss_factor));
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
             return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
@@ -231,7 +241,8 @@ pub struct ImitationRow {
     /// policy predicted the expert on states it had not seen): mean squared PD torque error
     /// over the torque limit.
     pub fresh_loss: f64,
-    /// Mean training loss over this round's Adam steps.
+    /// Mean training loss over this round's Adam steps (the loss optimised: with
+    /// `arm_loss_factor` on the arm's errors).
     pub train_loss: f64,
     /// Episodes acted by the policy that ended this round.
     pub policy_episodes: usize,
@@ -437,6 +448,8 @@ pub struct Imitation {
     rng: ChaCha8Rng,
     /// The acted actions' noise (its own stream: without noise the other draws are unchanged).
     noise_rng: ChaCha8Rng,
+    /// Per action: the loss's weight (`loss_weights`, the arm's times `sqrt(arm_loss_factor)`).
+    weights: Vec<f32>,
 }
 
 impl std::fmt::Debug for Imitation {
@@ -458,7 +471,14 @@ impl Imitation {
         let mut rng = ChaCha8Rng::seed_from_u64(trainer.settings.seed);
         rng.set_stream(2_000_000);
         let noise_rng = crate::trainer::stream(trainer.settings.seed, 2_000_001);
-        let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng, noise_rng };
+        let contract = trainer.contract();
+        let arm_factor = settings.arm_loss_factor.sqrt() as f32;
+        let weights = loss_weights(contract, settings.loss)
+            .into_iter()
+            .zip(&contract.joint_map)
+            .map(|(w, j)| if robot.ids.arm.contains(j) { w * arm_factor } else { w })
+            .collect();
+        let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng, noise_rng, weights };
         trainer.envs_mut().reset_all().map_err(anyhow::Error::msg)?;
         let beta = im.settings.beta(0);
         for (i, e) in trainer.envs().envs().iter().enumerate() {
@@ -534,8 +554,9 @@ impl Imitation {
         // How well the policy predicted the expert on the new states, before learning them.
         let fresh = trainer.normalize_obs(&new_obs, false);
         let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);
-        let weights = loss_weights(&contract, s.loss);
-        let fresh_loss = weighted_sq_error(&fresh_mu, &new_labels, &weights)
+        let weights = self.weights.clone();
+        // The fresh-state loss without `arm_loss_factor`, comparable between runs.
+        let fresh_loss = weighted_sq_error(&fresh_mu, &new_labels, &loss_weights(&contract, s.loss))
             / new_labels.len().max(1) as f64;
         self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);
         let m = self.data.len(od);
@@ -577,6 +598,11 @@ impl Imitation {
         Ok(row)
     }
 
+    /// Per action (policy order): the weight of its error in the loss.
+    pub fn weights(&self) -> &[f32] {
+        &self.weights
+    }
+
     /// Samples aggregated so far (as of the last round).
     pub fn samples(&self) -> usize {
         self.log.last().map_or(0, |r| r.samples)
@@ -588,7 +614,7 @@ impl Imitation {
     pub fn final_fit(&mut self, trainer: &mut Trainer) -> (f64, f64) {
         let s = self.settings.clone();
         let (od, ad) = (trainer.envs().obs_dim, trainer.envs().act_dim);
-        let weights = loss_weights(trainer.contract(), s.loss);
+        let weights = self.weights.clone();
         let before = self.aggregate_loss(trainer, &weights);
         let m = self.data.len(od);
         if m == 0 {

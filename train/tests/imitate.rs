@@ -354,3 +354,28 @@ fn action_noise_moves_the_visited_states_and_repeats_with_the_seed() {
     let e = Trainer::new(&robot, bad.clone()).and_then(|mut t| Imitation::new(&robot, &mut t, bad.imitation.clone()).map(|_| ())).unwrap_err().to_string();
     assert!(e.contains("action_noise"), "{e}");
 }
+
+#[test]
+fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
+    let robot = Robot::wqm().unwrap();
+    let mut settings = small(0);
+    settings.imitation.arm_loss_factor = 9.0;
+    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let contract = t.contract().clone();
+    let plain = wqm_train::imitate::loss_weights(&contract, settings.imitation.loss);
+    let im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    let mut arm = 0;
+    for (k, name) in contract.config.joint_names.iter().enumerate() {
+        let f = im.weights()[k] / plain[k];
+        if name.starts_with("arm_") {
+            arm += 1;
+            assert!((f - 3.0).abs() < 1e-6, "{name}: factor {f}");
+        } else {
+            assert!((f - 1.0).abs() < 1e-6, "{name}: factor {f}");
+        }
+    }
+    assert_eq!(arm, 6);
+    settings.imitation.arm_loss_factor = 0.0;
+    let e = Trainer::new(&robot, settings.clone()).and_then(|mut t| Imitation::new(&robot, &mut t, settings.imitation.clone()).map(|_| ())).unwrap_err().to_string();
+    assert!(e.contains("arm_loss_factor"), "{e}");
+}
