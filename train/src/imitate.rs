@@ -28,7 +28,7 @@
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -124,7 +124,8 @@ pub struct ImitationSettings {
     /// torque that turns the light arm toward its target is small next to a leg's (a wrist's
     /// few tenths of a N m against tens on a knee), so at the fit's floor the part of the arm's
     /// labels that corrects an EE error is under the fit's error; this buys the arm precision
-    /// at the legs' expense.
+    /// at the legs' expense (measured on the bundled recipe in `models/policies/README.md`: a
+    /// factor of 10 lowered the EE errors and raised the falls).
     pub arm_loss_factor: f64,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
@@ -468,8 +469,7 @@ impl Imitation {
         let experts = (0..trainer.envs().len())
             .map(|_| Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead))
             .collect::<Result<Vec<_>>>()?;
-        let mut rng = ChaCha8Rng::seed_from_u64(trainer.settings.seed);
-        rng.set_stream(2_000_000);
+        let rng = crate::trainer::stream(trainer.settings.seed, 2_000_000);
         let noise_rng = crate::trainer::stream(trainer.settings.seed, 2_000_001);
         let contract = trainer.contract();
         let arm_factor = settings.arm_loss_factor.sqrt() as f32;

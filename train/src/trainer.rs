@@ -49,7 +49,8 @@ pub struct TrainSettings {
     /// a near copy of the label (the expert's torques change little in 20 ms), which a
     /// regression can learn instead of the state's consequences (the "copycat" shortcut of
     /// behaviour cloning from histories, Wen et al. 2020; de Haan et al. 2019's causal
-    /// confusion).
+    /// confusion). On the bundled recipe it left the training loss where it was
+    /// (`models/policies/README.md`).
     pub observation_remove: Vec<wqm_policy::ObsKind>,
     /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
     pub steps_per_env: usize,

@@ -351,7 +351,8 @@ fn action_noise_moves_the_visited_states_and_repeats_with_the_seed() {
     assert_ne!(quiet, noisy);
     let mut bad = small(0);
     bad.imitation.action_noise = -0.1;
-    let e = Trainer::new(&robot, bad.clone()).and_then(|mut t| Imitation::new(&robot, &mut t, bad.imitation.clone()).map(|_| ())).unwrap_err().to_string();
+    // The trainer checks the imitation settings before it builds anything.
+    let e = Trainer::new(&robot, bad).unwrap_err().to_string();
     assert!(e.contains("action_noise"), "{e}");
 }
 
@@ -376,6 +377,6 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
     }
     assert_eq!(arm, 6);
     settings.imitation.arm_loss_factor = 0.0;
-    let e = Trainer::new(&robot, settings.clone()).and_then(|mut t| Imitation::new(&robot, &mut t, settings.imitation.clone()).map(|_| ())).unwrap_err().to_string();
+    let e = Trainer::new(&robot, settings).unwrap_err().to_string();
     assert!(e.contains("arm_loss_factor"), "{e}");
 }
