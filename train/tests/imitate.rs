@@ -376,6 +376,18 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
         }
     }
     assert_eq!(arm, 6);
+    // Round 1 (the expert acts; the same untrained network): the fresh-state loss is logged
+    // without the factor, so it is the same as without one, and the loss trained on is not.
+    let first_round = |factor: f64| {
+        let mut s = small(0);
+        s.imitation.arm_loss_factor = factor;
+        let mut t = Trainer::new(&robot, s.clone()).unwrap();
+        let mut im = Imitation::new(&robot, &mut t, s.imitation.clone()).unwrap();
+        im.round(&mut t).unwrap()
+    };
+    let (one, nine) = (first_round(1.0), first_round(9.0));
+    assert_eq!(one.fresh_loss, nine.fresh_loss);
+    assert!((one.train_loss - nine.train_loss).abs() > 1e-3 * one.train_loss, "{} vs {}", one.train_loss, nine.train_loss);
     settings.imitation.arm_loss_factor = 0.0;
     let e = Trainer::new(&robot, settings).unwrap_err().to_string();
     assert!(e.contains("arm_loss_factor"), "{e}");
