@@ -58,13 +58,19 @@ fn small(seed: u64) -> TrainSettings {
     common::small_imitation(seed)
 }
 
+/// A trainer and its imitation phase, from `settings`.
+fn start(robot: &Robot, settings: &TrainSettings) -> (Trainer, Imitation) {
+    let mut t = Trainer::new(robot, settings.clone()).unwrap();
+    let im = Imitation::new(robot, &mut t, settings.imitation.clone()).unwrap();
+    (t, im)
+}
+
 #[test]
 fn dagger_fits_the_expert_and_a_fixed_seed_repeats_the_run() {
     let robot = Robot::wqm().unwrap();
     let run = |seed: u64| {
         let settings = small(seed);
-        let mut t = Trainer::new(&robot, settings.clone()).unwrap();
-        let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+        let (mut t, mut im) = start(&robot, &settings);
         let rows: Vec<_> = (0..settings.imitation.rounds).map(|_| im.round(&mut t).unwrap()).collect();
         im.finish(&mut t).unwrap();
         (rows, t.export().unwrap().actor, t)
@@ -199,8 +205,7 @@ fn the_tilt_limit_ends_imitation_episodes_as_failures() {
     // A limit no state keeps: every episode ends after one step, as a failure.
     let mut settings = small(1);
     settings.imitation = ImitationSettings { max_tilt_rad: 1e-12, solved_labels_only: true, ..settings.imitation.clone() };
-    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
-    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    let (mut t, mut im) = start(&robot, &settings);
     let row = im.round(&mut t).unwrap();
     assert_eq!(row.policy_episodes + row.expert_episodes, 4 * 15, "{row:?}");
     assert_eq!(row.expert_failure, 1.0, "{row:?}");
@@ -241,8 +246,7 @@ fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
     let robot = Robot::wqm().unwrap();
     let mut settings = small(2);
     settings.imitation.rounds = 1;
-    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
-    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    let (mut t, mut im) = start(&robot, &settings);
     im.round(&mut t).unwrap();
     im.finish(&mut t).unwrap();
     let ck = t.checkpoint();
@@ -312,8 +316,7 @@ fn the_final_fit_lowers_the_loss_on_the_aggregate() {
     settings.imitation.rounds = 3;
     settings.imitation.updates_per_round = 10;
     settings.imitation.final_updates = 400;
-    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
-    let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+    let (mut t, mut im) = start(&robot, &settings);
     for _ in 0..3 {
         im.round(&mut t).unwrap();
     }
@@ -332,8 +335,7 @@ fn action_noise_moves_the_visited_states_and_repeats_with_the_seed() {
         let mut settings = small(4);
         settings.imitation.rounds = 1;
         settings.imitation.action_noise = noise;
-        let mut t = Trainer::new(&robot, settings.clone()).unwrap();
-        let mut im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
+        let (mut t, mut im) = start(&robot, &settings);
         // 15 of the episode's 30 steps: the state is mid-episode.
         let rows = im.round(&mut t).unwrap().to_csv(false);
         let obs = t.envs().envs()[0].observation().to_vec();
@@ -361,10 +363,9 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
     let robot = Robot::wqm().unwrap();
     let mut settings = small(0);
     settings.imitation.arm_loss_factor = 9.0;
-    let mut t = Trainer::new(&robot, settings.clone()).unwrap();
+    let (t, im) = start(&robot, &settings);
     let contract = t.contract().clone();
     let plain = wqm_train::imitate::loss_weights(&contract, settings.imitation.loss);
-    let im = Imitation::new(&robot, &mut t, settings.imitation.clone()).unwrap();
     let mut arm = 0;
     for (k, name) in contract.config.joint_names.iter().enumerate() {
         let f = im.weights()[k] / plain[k];
@@ -381,8 +382,7 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
     let first_round = |factor: f64| {
         let mut s = small(0);
         s.imitation.arm_loss_factor = factor;
-        let mut t = Trainer::new(&robot, s.clone()).unwrap();
-        let mut im = Imitation::new(&robot, &mut t, s.imitation.clone()).unwrap();
+        let (mut t, mut im) = start(&robot, &s);
         im.round(&mut t).unwrap()
     };
     let (one, nine) = (first_round(1.0), first_round(9.0));
