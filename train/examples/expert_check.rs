@@ -1,7 +1,8 @@
 //! The WBC expert acting through the policy's PD (the imitation labels executed as actions):
 //! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
 //! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
-//! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent).
+//! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`:
+//! the arm's labels from differential IK).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -43,6 +44,10 @@ fn main() -> anyhow::Result<()> {
     }
     let kind = if std::env::var("EXPERT").is_ok_and(|e| e == "hqp") { ExpertKind::Hqp } else { ExpertKind::Wqp };
     let mut expert = Expert::new(&robot, kind, wbc, lookahead)?;
+    // ARM=ik: the arm's labels from differential IK (`imitation.arm_labels = "ik"`), ARM_GAIN its gain.
+    if std::env::var("ARM").is_ok_and(|a| a == "ik") {
+        expert = expert.with_arm_ik(&robot, &contract, scale("ARM_GAIN"))?;
+    }
     expert.reset(&env);
     let period = dec as f64 * 0.002;
     let mut a = vec![0.0f32; contract.joint_map.len()];

@@ -66,6 +66,18 @@ pub enum ImitationLoss {
     Action,
 }
 
+/// How the arm's six labels are formed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmLabels {
+    /// The inverse of the PD at the expert's torque, as for the legs (default).
+    #[default]
+    Torque,
+    /// Joint targets from a step of differential inverse kinematics toward the target, plus
+    /// gravity compensation, blended with the torque labels by the phase (see [`ArmIkLabels`]).
+    Ik,
+}
+
 /// The imitation phase (`[imitation]`; `rounds = 0`, the default, skips it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -127,6 +139,15 @@ pub struct ImitationSettings {
     /// at the legs' expense (measured on the bundled recipe in `models/policies/README.md`: a
     /// factor of 10 lowered the EE errors and raised the falls).
     pub arm_loss_factor: f64,
+    /// How the arm's labels are formed (`torque`, the default, or `ik`). With torque labels an
+    /// EE error moves the light arm's targets by a few hundredths of a radian, the order of the
+    /// fit's error, so the policy settles off the target; with `ik` it moves them by the joint
+    /// motion that removes the (clipped) error, so a target error of the fit gives an EE error
+    /// of the same order instead of a torque error.
+    pub arm_labels: ArmLabels,
+    /// With `arm_labels = "ik"`: the fraction of the clipped EE error one label corrects
+    /// (default 1).
+    pub arm_ik_gain: f64,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -155,6 +176,8 @@ impl Default for ImitationSettings {
             action_noise: 0.0,
             loss: ImitationLoss::Torque,
             arm_loss_factor: 1.0,
+            arm_labels: ArmLabels::Torque,
+            arm_ik_gain: 1.0,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -182,6 +205,9 @@ impl ImitationSettings {
         }
         if !(self.arm_loss_factor > 0.0 && self.arm_loss_factor.is_finite()) {
             return Err(format!("imitation.arm_loss_factor = {}: expected a positive factor", self.arm_loss_factor));
+        }
+        if !(self.arm_ik_gain > 0.0 && self.arm_ik_gain <= 2.0) {
+            return Err(format!("imitation.arm_ik_gain = {}: expected a fraction of the EE error in (0, 2]", self.arm_ik_gain));
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
             return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
@@ -322,6 +348,106 @@ pub struct Expert {
     wbc: WbcController,
     tau: Vec<f64>,
     lookahead: bool,
+    arm_ik: Option<ArmIkLabels>,
+}
+
+/// The arm's labels from a step of differential inverse kinematics (`arm_labels = "ik"`).
+///
+/// With `e` the EE error (world-aligned, the position's and the rotation vector's norms clipped
+/// to the expert's `ee.max_error_m` and `ee.max_error_rad`), `J_a` the EE Jacobian's arm columns
+/// (world-aligned, the trunk held) and `g` the arm's gravity torques at the measured state:
+///
+/// ```text
+/// dq = J_a^T (J_a J_a^T + lambda^2 I)^-1 e          (damped least squares, lambda = 0.05)
+/// q* = q + k dq + g / Kp                            (k = arm_ik_gain)
+/// a  = (1 - D) (q* - q_default) / s + D a_torque
+/// ```
+///
+/// The PD held at `q*` moves the arm by the joint motion that removes the clipped error and
+/// holds it against gravity where it arrives. `D = D(eps_ref)` is the expert's phase: far from
+/// the target (locomotion) the labels are the expert's torque labels, with its arm stow task;
+/// close to it, the kinematic ones. The label is a function of what the policy observes (the
+/// arm's joints, the EE and the target in the base frame, gravity in the base frame, `eps_ref`).
+pub struct ArmIkLabels {
+    data: wqm_models::Data,
+    jac: nalgebra::Matrix6xX<f64>,
+    gain: f64,
+    max_error_m: f64,
+    max_error_rad: f64,
+    ee_frame: usize,
+    /// Per arm joint (arm group order): the velocity index and the contract's action index.
+    joints: Vec<(usize, usize)>,
+}
+
+/// Damping of the least-squares step (m or rad): keeps `dq` bounded near singular postures.
+const IK_DAMPING: f64 = 0.05;
+
+impl ArmIkLabels {
+    /// The labeller for `robot`'s arm under `contract`, with the EE error clips of `wbc`.
+    pub fn new(robot: &Robot, contract: &Contract, wbc: &WbcSettings, gain: f64) -> Result<Self> {
+        let model = &robot.model;
+        let joints = robot
+            .ids
+            .arm
+            .iter()
+            .map(|&j| {
+                let k = contract.joint_map.iter().position(|&c| c == j);
+                k.map(|k| (model.joints()[j].idx_v, k)).ok_or_else(|| anyhow::anyhow!("arm joint {} is not in the policy's contract", model.joints()[j].name))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            data: wqm_models::Data::new(model),
+            jac: nalgebra::Matrix6xX::zeros(model.nv()),
+            gain,
+            max_error_m: wbc.ee.max_error_m,
+            max_error_rad: wbc.ee.max_error_rad,
+            ee_frame: robot.ids.ee_frame,
+            joints,
+        })
+    }
+
+    /// Blends the arm's kinematic labels into `out` (torque labels of every action) with weight
+    /// `1 - d`. Returns false (leaving `out` alone) where the model cannot be evaluated.
+    pub fn blend(&mut self, robot: &Robot, contract: &Contract, q: &nalgebra::DVector<f64>, target: &wqm_models::SE3, d: f64, out: &mut [f32]) -> bool {
+        use wqm_models as alg;
+        let model = &robot.model;
+        if alg::forward_kinematics(model, &mut self.data, q).is_err() {
+            return false;
+        }
+        alg::update_frame_placements(model, &mut self.data);
+        alg::compute_joint_jacobians(model, &mut self.data);
+        if alg::frame_jacobian(model, &self.data, self.ee_frame, alg::ReferenceFrame::LocalWorldAligned, &mut self.jac).is_err() {
+            return false;
+        }
+        let ee = self.data.o_m_f[self.ee_frame];
+        let clip = |v: nalgebra::Vector3<f64>, max: f64| if v.norm() > max { v * (max / v.norm()) } else { v };
+        let e_p = clip(target.translation - ee.translation, self.max_error_m);
+        let e_r = clip(wqm_models::spatial::log3(&(target.rotation * ee.rotation.transpose())), self.max_error_rad);
+        let e = nalgebra::Vector6::new(e_p.x, e_p.y, e_p.z, e_r.x, e_r.y, e_r.z);
+        let n = self.joints.len();
+        let mut ja = nalgebra::DMatrix::<f64>::zeros(6, n);
+        for (c, &(iv, _)) in self.joints.iter().enumerate() {
+            ja.set_column(c, &self.jac.column(iv));
+        }
+        let a = &ja * ja.transpose() + nalgebra::DMatrix::<f64>::identity(6, 6) * (IK_DAMPING * IK_DAMPING);
+        let Some(y) = a.lu().solve(&nalgebra::DVector::from_column_slice(e.as_slice())) else { return false };
+        let dq = ja.transpose() * y;
+        let Ok(g) = alg::generalized_gravity(model, &mut self.data, q) else { return false };
+        let cfg = &contract.config;
+        let w = (1.0 - d).clamp(0.0, 1.0);
+        for (c, &(iv, k)) in self.joints.iter().enumerate() {
+            let joint = contract.joint_map[k];
+            let qj = q[model.joints()[joint].idx_q];
+            let target_q = qj + self.gain * dq[c] + g[iv] / cfg.kp[k].max(1e-9);
+            let a_ik = (target_q - cfg.default_joint_pos[k]) / contract.scale[k];
+            let clip = cfg.action_clip;
+            let blended = w * a_ik + (1.0 - w) * f64::from(out[k]);
+            if blended.is_finite() {
+                out[k] = blended.clamp(-clip, clip) as f32;
+            }
+        }
+        true
+    }
 }
 
 impl std::fmt::Debug for Expert {
@@ -340,7 +466,13 @@ impl Expert {
             ExpertKind::Hqp => Mode::Hierarchical,
         };
         let wbc = WbcController::new(robot, mode, settings)?;
-        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead })
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None })
+    }
+
+    /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
+    pub fn with_arm_ik(mut self, robot: &Robot, contract: &Contract, gain: f64) -> Result<Self> {
+        self.arm_ik = Some(ArmIkLabels::new(robot, contract, self.wbc.settings(), gain)?);
+        Ok(self)
     }
 
     /// The expert's torques of the last [`Expert::label`] call (model joint order).
@@ -358,7 +490,7 @@ impl Expert {
     /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
     /// whether the expert solved (a fallback still gives a label: its fallback torques).
     pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
-        let Self { wbc, tau, lookahead } = self;
+        let Self { wbc, tau, lookahead, arm_ik } = self;
         env.with_measurement(|m, command| {
             let status = wbc.control(m, command, tau);
             let model = &env.robot().model;
@@ -378,7 +510,11 @@ impl Expert {
                 };
                 out[k] = if a.is_finite() { a.clamp(-clip, clip) as f32 } else { 0.0 };
             }
-            matches!(status, wqm_models::ControlStatus::Ok)
+            let kinematic = match arm_ik {
+                Some(ik) => ik.blend(env.robot(), contract, m.q, &command.world_from_target, wbc.status().phase_d, out),
+                None => true,
+            };
+            kinematic && matches!(status, wqm_models::ControlStatus::Ok)
         })
     }
 }
@@ -467,7 +603,13 @@ impl Imitation {
             bail!("imitation trains a plain actor on the observation: set network.latent_dim = 0 (the expert's full-state view takes the teacher's place)");
         }
         let experts = (0..trainer.envs().len())
-            .map(|_| Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead))
+            .map(|_| {
+                let expert = Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead)?;
+                match settings.arm_labels {
+                    ArmLabels::Torque => Ok(expert),
+                    ArmLabels::Ik => expert.with_arm_ik(robot, trainer.contract(), settings.arm_ik_gain),
+                }
+            })
             .collect::<Result<Vec<_>>>()?;
         let rng = crate::trainer::stream(trainer.settings.seed, 2_000_000);
         let noise_rng = crate::trainer::stream(trainer.settings.seed, 2_000_001);

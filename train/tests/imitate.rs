@@ -392,3 +392,101 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
     let e = Trainer::new(&robot, settings).unwrap_err().to_string();
     assert!(e.contains("arm_loss_factor"), "{e}");
 }
+
+#[test]
+fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity() {
+    use wqm_models::{forward_kinematics, generalized_gravity, update_frame_placements, Data, SE3};
+    let robot = Robot::wqm().unwrap();
+    let (contract, env, _) = common::moving_env(&robot);
+    let model = &robot.model;
+    let q = env.with_measurement(|m, _| m.q.clone());
+    let mut data = Data::new(model);
+    let ee_at = |data: &mut Data, q: &nalgebra::DVector<f64>| {
+        forward_kinematics(model, data, q).unwrap();
+        update_frame_placements(model, data);
+        data.o_m_f[robot.ids.ee_frame]
+    };
+    let ee = ee_at(&mut data, &q);
+    let g = generalized_gravity(model, &mut data, &q).unwrap().clone();
+    let wbc = wqm_wbc::WbcSettings::default();
+    let cfg = &contract.config;
+    let n = contract.joint_map.len();
+    let arm: Vec<usize> = (0..n).filter(|&k| cfg.joint_names[k].starts_with("arm_")).collect();
+    assert_eq!(arm.len(), 6);
+    let torque_labels: Vec<f32> = (0..n).map(|k| 0.1 * k as f32 - 1.0).collect();
+    // The arm's joint step the label asks for, gravity's share taken out: q* - q - g / Kp.
+    let step_of = |label: &[f32], k: usize| {
+        let joint = &model.joints()[contract.joint_map[k]];
+        f64::from(label[k]) * contract.scale[k] + cfg.default_joint_pos[k] - q[joint.idx_q] - g[joint.idx_v] / cfg.kp[k]
+    };
+    let label_for = |target: &SE3, gain: f64, d: f64| {
+        let mut ik = wqm_train::imitate::ArmIkLabels::new(&robot, &contract, &wbc, gain).unwrap();
+        let mut label = torque_labels.clone();
+        assert!(ik.blend(&robot, &contract, &q, target, d, &mut label));
+        label
+    };
+    // On the target, in manipulation (D = 0): the arm holds where it is, its PD torque at rest
+    // is the gravity torque, and no other action is touched.
+    let on = label_for(&ee, 1.0, 0.0);
+    for k in 0..n {
+        if arm.contains(&k) {
+            assert!(step_of(&on, k).abs() < 1e-5, "{}: step {}", cfg.joint_names[k], step_of(&on, k));
+        } else {
+            assert_eq!(on[k], torque_labels[k], "{} left alone", cfg.joint_names[k]);
+        }
+    }
+    assert!(arm.iter().any(|&k| g[model.joints()[contract.joint_map[k]].idx_v].abs() > 0.5), "gravity loads the arm");
+    // A small error (2.7 cm, 0.05 rad): the step, applied to the kinematics, removes about the
+    // gain's share of it (checked on the forward kinematics, not on the Jacobian it came from).
+    let mut target = ee;
+    target.translation += nalgebra::Vector3::new(0.02, -0.01, 0.015);
+    target.rotation = wqm_models::spatial::exp3(&nalgebra::Vector3::new(0.0, 0.03, 0.04)) * ee.rotation;
+    let error = |at: &SE3| {
+        let p = (target.translation - at.translation).norm();
+        let r = wqm_models::spatial::log3(&(target.rotation * at.rotation.transpose())).norm();
+        (p, r)
+    };
+    let (p0, r0) = error(&ee);
+    for gain in [1.0, 0.3] {
+        let label = label_for(&target, gain, 0.0);
+        let mut q1 = q.clone();
+        for &k in &arm {
+            q1[model.joints()[contract.joint_map[k]].idx_q] += step_of(&label, k);
+        }
+        let (p1, r1) = error(&ee_at(&mut data, &q1));
+        // The damping of the least squares keeps a part of the error (a quarter of the position
+        // error at gain 1 here); the step never overshoots the target.
+        let within = |ratio: f64| ratio <= 1.0 - 0.7 * gain && ratio >= 1.0 - 1.05 * gain;
+        assert!(within(p1 / p0) && within(r1 / r0), "gain {gain}: position {p0:.4} -> {p1:.4}, rotation {r0:.4} -> {r1:.4}");
+    }
+    // A far target: the step is that of the clipped error (0.15 m), not of the full metre.
+    let mut far = ee;
+    far.translation += nalgebra::Vector3::new(1.0, 0.0, 0.0);
+    let label = label_for(&far, 1.0, 0.0);
+    let mut q1 = q.clone();
+    for &k in &arm {
+        q1[model.joints()[contract.joint_map[k]].idx_q] += step_of(&label, k);
+    }
+    let moved = (ee_at(&mut data, &q1).translation - ee.translation).norm();
+    assert!(moved > 0.05 && moved < wbc.ee.max_error_m * 1.2, "moved {moved} m toward a target 1 m away");
+    // Locomotion (D = 1): the torque labels; D = 1/2: halfway between the two.
+    assert_eq!(label_for(&target, 1.0, 1.0), torque_labels);
+    let half = label_for(&target, 1.0, 0.5);
+    let full = label_for(&target, 1.0, 0.0);
+    for &k in &arm {
+        let mid = 0.5 * (full[k] + torque_labels[k]);
+        assert!((half[k] - mid).abs() < 1e-5, "{}: {} vs {}", cfg.joint_names[k], half[k], mid);
+    }
+    // The gain is checked by name; the setting is read from the training TOML and a round runs.
+    let bad = ImitationSettings { arm_ik_gain: 0.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("arm_ik_gain"));
+    let parsed: ImitationSettings = toml::from_str("arm_labels = \"ik\"\narm_ik_gain = 0.3").unwrap();
+    assert_eq!((parsed.arm_labels, parsed.arm_ik_gain), (wqm_train::imitate::ArmLabels::Ik, 0.3));
+    let mut settings = small(0);
+    settings.imitation.arm_labels = parsed.arm_labels;
+    let (mut t, mut im) = start(&robot, &settings);
+    let row = im.round(&mut t).unwrap();
+    assert!(row.samples > 0 && row.train_loss.is_finite(), "{row:?}");
+    let e = toml::from_str::<ImitationSettings>("arm_labels = \"joint\"").unwrap_err().to_string();
+    assert!(e.contains("torque") && e.contains("ik"), "{e}");
+}
