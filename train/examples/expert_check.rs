@@ -1,8 +1,8 @@
 //! The WBC expert acting through the policy's PD (the imitation labels executed as actions):
 //! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
 //! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
-//! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`:
-//! the arm's labels from differential IK).
+//! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`,
+//! `ARM_CLIP=m,rad`: the arm's labels from differential IK).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -46,7 +46,13 @@ fn main() -> anyhow::Result<()> {
     let mut expert = Expert::new(&robot, kind, wbc, lookahead)?;
     // ARM=ik: the arm's labels from differential IK (`imitation.arm_labels = "ik"`), ARM_GAIN its gain.
     if std::env::var("ARM").is_ok_and(|a| a == "ik") {
-        expert = expert.with_arm_ik(&robot, &contract, scale("ARM_GAIN"))?;
+        let clip = std::env::var("ARM_CLIP").ok().map(|c| c.split(',').map(|x| x.parse::<f64>()).collect::<Result<Vec<_>, _>>());
+        let clip = match clip {
+            Some(Ok(c)) if c.len() == 2 => Some([c[0], c[1]]),
+            Some(_) => anyhow::bail!("ARM_CLIP: expected two numbers, m,rad"),
+            None => None,
+        };
+        expert = expert.with_arm_ik(&robot, &contract, scale("ARM_GAIN"), clip)?;
     }
     expert.reset(&env);
     let period = dec as f64 * 0.002;

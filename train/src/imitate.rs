@@ -146,8 +146,13 @@ pub struct ImitationSettings {
     /// of the same order instead of a torque error.
     pub arm_labels: ArmLabels,
     /// With `arm_labels = "ik"`: the fraction of the clipped EE error one label corrects
-    /// (default 1).
+    /// (default 1). It is the loop gain at the target: a target error `delta` of the fit leaves
+    /// an EE error of about `J delta / arm_ik_gain` at rest.
     pub arm_ik_gain: f64,
+    /// With `arm_labels = "ik"`: the clips of the EE position and rotation errors before the
+    /// step, m and rad (default: the expert's `ee.max_error_m` and `ee.max_error_rad`). The
+    /// largest step one label asks for is `arm_ik_gain` times these.
+    pub arm_ik_max_error: Option<[f64; 2]>,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -178,6 +183,7 @@ impl Default for ImitationSettings {
             arm_loss_factor: 1.0,
             arm_labels: ArmLabels::Torque,
             arm_ik_gain: 1.0,
+            arm_ik_max_error: None,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -208,6 +214,11 @@ impl ImitationSettings {
         }
         if !(self.arm_ik_gain > 0.0 && self.arm_ik_gain <= 2.0) {
             return Err(format!("imitation.arm_ik_gain = {}: expected a fraction of the EE error in (0, 2]", self.arm_ik_gain));
+        }
+        if let Some([m, r]) = self.arm_ik_max_error {
+            if !(m > 0.0 && r > 0.0 && m.is_finite() && r.is_finite()) {
+                return Err(format!("imitation.arm_ik_max_error = [{m}, {r}]: expected positive clips [m, rad]"));
+            }
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
             return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
@@ -354,7 +365,7 @@ pub struct Expert {
 /// The arm's labels from a step of differential inverse kinematics (`arm_labels = "ik"`).
 ///
 /// With `e` the EE error (world-aligned, the position's and the rotation vector's norms clipped
-/// to the expert's `ee.max_error_m` and `ee.max_error_rad`), `J_a` the EE Jacobian's arm columns
+/// to `arm_ik_max_error`, by default the expert's `ee.max_error_m` and `ee.max_error_rad`), `J_a` the EE Jacobian's arm columns
 /// (world-aligned, the trunk held) and `g` the arm's gravity torques at the measured state:
 ///
 /// ```text
@@ -383,8 +394,10 @@ pub struct ArmIkLabels {
 const IK_DAMPING: f64 = 0.05;
 
 impl ArmIkLabels {
-    /// The labeller for `robot`'s arm under `contract`, with the EE error clips of `wbc`.
-    pub fn new(robot: &Robot, contract: &Contract, wbc: &WbcSettings, gain: f64) -> Result<Self> {
+    /// The labeller for `robot`'s arm under `contract`, with the EE error clips `max_error` (m,
+    /// rad), or those of `wbc` where `None`.
+    pub fn new(robot: &Robot, contract: &Contract, wbc: &WbcSettings, gain: f64, max_error: Option<[f64; 2]>) -> Result<Self> {
+        let [max_error_m, max_error_rad] = max_error.unwrap_or([wbc.ee.max_error_m, wbc.ee.max_error_rad]);
         let model = &robot.model;
         let joints = robot
             .ids
@@ -399,8 +412,8 @@ impl ArmIkLabels {
             data: wqm_models::Data::new(model),
             jac: nalgebra::Matrix6xX::zeros(model.nv()),
             gain,
-            max_error_m: wbc.ee.max_error_m,
-            max_error_rad: wbc.ee.max_error_rad,
+            max_error_m,
+            max_error_rad,
             ee_frame: robot.ids.ee_frame,
             joints,
         })
@@ -470,8 +483,8 @@ impl Expert {
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
-    pub fn with_arm_ik(mut self, robot: &Robot, contract: &Contract, gain: f64) -> Result<Self> {
-        self.arm_ik = Some(ArmIkLabels::new(robot, contract, self.wbc.settings(), gain)?);
+    pub fn with_arm_ik(mut self, robot: &Robot, contract: &Contract, gain: f64, max_error: Option<[f64; 2]>) -> Result<Self> {
+        self.arm_ik = Some(ArmIkLabels::new(robot, contract, self.wbc.settings(), gain, max_error)?);
         Ok(self)
     }
 
@@ -607,7 +620,7 @@ impl Imitation {
                 let expert = Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead)?;
                 match settings.arm_labels {
                     ArmLabels::Torque => Ok(expert),
-                    ArmLabels::Ik => expert.with_arm_ik(robot, trainer.contract(), settings.arm_ik_gain),
+                    ArmLabels::Ik => expert.with_arm_ik(robot, trainer.contract(), settings.arm_ik_gain, settings.arm_ik_max_error),
                 }
             })
             .collect::<Result<Vec<_>>>()?;

@@ -419,12 +419,13 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
         let joint = &model.joints()[contract.joint_map[k]];
         f64::from(label[k]) * contract.scale[k] + cfg.default_joint_pos[k] - q[joint.idx_q] - g[joint.idx_v] / cfg.kp[k]
     };
-    let label_for = |target: &SE3, gain: f64, d: f64| {
-        let mut ik = wqm_train::imitate::ArmIkLabels::new(&robot, &contract, &wbc, gain).unwrap();
+    let label_clipped = |target: &SE3, gain: f64, d: f64, clip: Option<[f64; 2]>| {
+        let mut ik = wqm_train::imitate::ArmIkLabels::new(&robot, &contract, &wbc, gain, clip).unwrap();
         let mut label = torque_labels.clone();
         assert!(ik.blend(&robot, &contract, &q, target, d, &mut label));
         label
     };
+    let label_for = |target: &SE3, gain: f64, d: f64| label_clipped(target, gain, d, None);
     // On the target, in manipulation (D = 0): the arm holds where it is, its PD torque at rest
     // is the gravity torque, and no other action is touched.
     let on = label_for(&ee, 1.0, 0.0);
@@ -462,13 +463,19 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
     // A far target: the step is that of the clipped error (0.15 m), not of the full metre.
     let mut far = ee;
     far.translation += nalgebra::Vector3::new(1.0, 0.0, 0.0);
-    let label = label_for(&far, 1.0, 0.0);
-    let mut q1 = q.clone();
-    for &k in &arm {
-        q1[model.joints()[contract.joint_map[k]].idx_q] += step_of(&label, k);
-    }
-    let moved = (ee_at(&mut data, &q1).translation - ee.translation).norm();
+    let mut moved_by = |clip: Option<[f64; 2]>| {
+        let label = label_clipped(&far, 1.0, 0.0, clip);
+        let mut q1 = q.clone();
+        for &k in &arm {
+            q1[model.joints()[contract.joint_map[k]].idx_q] += step_of(&label, k);
+        }
+        (ee_at(&mut data, &q1).translation - ee.translation).norm()
+    };
+    let moved = moved_by(None);
     assert!(moved > 0.05 && moved < wbc.ee.max_error_m * 1.2, "moved {moved} m toward a target 1 m away");
+    // ... or of the labeller's own clip (arm_ik_max_error).
+    let moved = moved_by(Some([0.03, 0.1]));
+    assert!(moved > 0.01 && moved < 0.03 * 1.2, "moved {moved} m with a 3 cm clip");
     // Locomotion (D = 1): the torque labels; D = 1/2: halfway between the two.
     assert_eq!(label_for(&target, 1.0, 1.0), torque_labels);
     let half = label_for(&target, 1.0, 0.5);
@@ -480,6 +487,8 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
     // The gain is checked by name; the setting is read from the training TOML and a round runs.
     let bad = ImitationSettings { arm_ik_gain: 0.0, ..ImitationSettings::default() };
     assert!(bad.validate().unwrap_err().contains("arm_ik_gain"));
+    let bad = ImitationSettings { arm_ik_max_error: Some([0.05, -1.0]), ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("arm_ik_max_error"));
     let parsed: ImitationSettings = toml::from_str("arm_labels = \"ik\"\narm_ik_gain = 0.3").unwrap();
     assert_eq!((parsed.arm_labels, parsed.arm_ik_gain), (wqm_train::imitate::ArmLabels::Ik, 0.3));
     let mut settings = small(0);
