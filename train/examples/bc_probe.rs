@@ -1,6 +1,6 @@
 //! Probes an imitation checkpoint: the policy acts in one environment, the expert (the run's
 //! own `imitation.expert_wbc`) labels its states; prints the action error per step, how the
-//! episode ends, and the loss per joint group (the run's loss weights, mean over the steps).
+//! episode ends (with the trunk's height and the EE error), and the loss per joint group (the run's loss weights, mean over the steps).
 //! `cargo run --release -p wqm-train --example bc_probe -- CHECKPOINT.json [STEPS] [EPISODES]`
 use wqm_train::imitate::{loss_weights, Expert};
 
@@ -16,6 +16,9 @@ fn main() -> anyhow::Result<()> {
     let contract = t.contract().clone();
     let im = t.settings.imitation.clone();
     let mut expert = Expert::new(&robot, im.expert, im.expert_wbc.clone(), im.lookahead)?;
+    if im.arm_labels == wqm_train::imitate::ArmLabels::Ik {
+        expert = expert.with_arm_ik(&robot, &contract, im.arm_ik_gain, im.arm_ik_max_error)?;
+    }
     let weights = loss_weights(&contract, im.loss);
     let period = t.envs().envs()[0].decimation() as f64 * t.settings.env.sim.dt_s;
     let names: Vec<String> = contract.config.joint_names.clone();
@@ -47,9 +50,10 @@ fn main() -> anyhow::Result<()> {
             let rms = (err.iter().map(|e| e * e).sum::<f32>() / err.len() as f32).sqrt();
             let out = t.envs_mut().envs_mut()[0].step(&a).map_err(anyhow::Error::msg)?;
             if episodes == 1 && (k % 10 == 0 || out.episode.is_some()) {
-                println!("step {k}: rms {rms:.4} worst joint {} err {:.4} label {:.4}", names[worst.0], worst.1, label[worst.0]);
+                let env0 = &t.envs().envs()[0];
+                let (z, (p, r)) = (env0.with_measurement(|m, _| m.q[2]), env0.ee_error());
+                println!("step {k}: rms {rms:.4} worst joint {} err {:.4} label {:.4}; trunk height {z:.3} m, EE error {p:.3} m {r:.3} rad", names[worst.0], worst.1, label[worst.0]);
                 if std::env::var("ARM").is_ok() {
-                    let (p, r) = t.envs().envs()[0].ee_error();
                     let arm: Vec<String> = (0..names.len()).filter(|&j| group(j) == 1 || group(j) == 2).map(|j| format!("{}:{:+.3}/{:+.3}", &names[j][4..], a[j], label[j])).collect();
                     println!("  ee error {p:.3} m {r:.3} rad; arm action/label {}", arm.join(" "));
                 }
