@@ -2,8 +2,8 @@
 //! RFM reward, observation), the same for 16 environments in parallel, the actor-critic's
 //! rollout inference for 64 environments, and one PPO update (one epoch of four minibatches
 //! of 384 samples) with the default networks (256-128-64, ELU); for the imitation warm start,
-//! the WQP expert's label of one state and one behaviour-cloning Adam step (512 samples, the
-//! bundled policy's 512-256-128 actor).
+//! the WQP expert's label of one state, the arm's IK labels of one state and one
+//! behaviour-cloning Adam step (512 samples, the bundled policy's 512-256-128 actor).
 //! Run: `cargo bench -p wqm-train --bench train_step`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -12,7 +12,7 @@ use std::hint::black_box;
 use wqm_models::Robot;
 use wqm_train::env::{EnvSettings, VecEnv};
 use wqm_train::learner::{ActorCritic, Dims, Learner, NetworkSettings, Rollout};
-use wqm_train::imitate::{Expert, ExpertKind};
+use wqm_train::imitate::{ArmIkLabels, Expert, ExpertKind};
 use wqm_train::{actor_contract, Env, PpoSettings, PRIVILEGED_DIM};
 
 fn benches(c: &mut Criterion) {
@@ -58,6 +58,11 @@ fn benches(c: &mut Criterion) {
     expert.reset(&env);
     let mut label = vec![0.0f32; 22];
     g.bench_function("expert_label_wqp", |b| b.iter(|| black_box(expert.label(&env, &contract, 0.02, &mut label))));
+    // The arm's IK labels on top (`arm_labels = "ik"`): kinematics, Jacobian, a 6 x 6 solve, gravity.
+    let mut ik = ArmIkLabels::new(&robot, &contract, &wqm_wbc::WbcSettings::default(), 0.3, None).expect("ik labels");
+    let q = env.with_measurement(|m, _| m.q.clone());
+    let target = env.target();
+    g.bench_function("arm_ik_labels", |b| b.iter(|| black_box(ik.blend(&robot, &contract, &q, &target, 0.1, &mut label))));
     env.step(&label).expect("step");
     let model = ActorCritic::new(&NetworkSettings { latent_dim: 0, actor_hidden: vec![512, 256, 128], ..NetworkSettings::default() }, dims, &mut rng, &Default::default());
     let mut learner = Learner::new(model, PpoSettings::default(), dims);

@@ -11,7 +11,9 @@
 //! wheels:     qdot* = qdot + tau / Kd                         a = qdot* / s_w
 //! ```
 //!
-//! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). Each round,
+//! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). With
+//! `arm_labels = "ik"` the arm's labels are joint targets from a step of differential IK toward
+//! the target instead ([`ArmIkLabels`]). Each round,
 //! every environment runs episodes acted by the expert (through the same PD, with probability
 //! `beta`, drawn per episode) or by the current policy's mean action; every visited state gets the
 //! expert's label; the aggregated data set trains the actor's mean (with a residual head, the

@@ -284,6 +284,9 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
     assert!(!e.skid.enabled, "the expert trained without skid steering");
     assert_eq!((e.com.weight, e.solver.direct_first, e.wheel_placement.weight), (30.0, true, 5.0));
     assert_eq!((s.imitation.rounds, s.seed, s.envs), (100, 1, 32));
+    // The fourth recipe: the arm labelled by differential IK, targets up to the stand EE's height.
+    assert_eq!((s.imitation.arm_labels, s.imitation.arm_ik_gain, s.imitation.arm_ik_max_error), (wqm_train::imitate::ArmLabels::Ik, 0.3, None));
+    assert_eq!(s.env.target_height_m, [0.2, 1.25]);
 }
 
 #[test]
