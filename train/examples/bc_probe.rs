@@ -1,6 +1,7 @@
 //! Probes an imitation checkpoint: the policy acts in one environment, the expert (the run's
-//! own `imitation.expert_wbc`) labels its states; prints the action error per step, how the
-//! episode ends (with the trunk's height and the EE error), and the loss per joint group (the run's loss weights, mean over the steps).
+//! own `imitation.expert_wbc`, and its IK arm labels where it used them) labels its states;
+//! prints the action error per step with the trunk's height and the EE error, how the episode
+//! ends, and the loss per joint group (the run's loss weights, mean over the steps).
 //! `cargo run --release -p wqm-train --example bc_probe -- CHECKPOINT.json [STEPS] [EPISODES]`
 use wqm_train::imitate::{loss_weights, Expert};
 

@@ -494,11 +494,17 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
     assert!(bad.validate().unwrap_err().contains("arm_ik_max_error"));
     let parsed: ImitationSettings = toml::from_str("arm_labels = \"ik\"\narm_ik_gain = 0.3").unwrap();
     assert_eq!((parsed.arm_labels, parsed.arm_ik_gain), (wqm_train::imitate::ArmLabels::Ik, 0.3));
-    let mut settings = small(0);
-    settings.imitation.arm_labels = parsed.arm_labels;
-    let (mut t, mut im) = start(&robot, &settings);
-    let row = im.round(&mut t).unwrap();
-    assert!(row.samples > 0 && row.train_loss.is_finite(), "{row:?}");
+    // Round 1 (the expert acts, the same untrained network): the labels trained on are not the
+    // torque labels.
+    let first_round = |labels: wqm_train::imitate::ArmLabels| {
+        let mut s = small(0);
+        s.imitation.arm_labels = labels;
+        let (mut t, mut im) = start(&robot, &s);
+        im.round(&mut t).unwrap()
+    };
+    let (ik_row, torque_row) = (first_round(parsed.arm_labels), first_round(wqm_train::imitate::ArmLabels::Torque));
+    assert!(ik_row.samples > 0 && ik_row.train_loss.is_finite(), "{ik_row:?}");
+    assert!((ik_row.train_loss - torque_row.train_loss).abs() > 1e-3 * torque_row.train_loss, "{} vs {}", ik_row.train_loss, torque_row.train_loss);
     let e = toml::from_str::<ImitationSettings>("arm_labels = \"joint\"").unwrap_err().to_string();
     assert!(e.contains("torque") && e.contains("ik"), "{e}");
 }
