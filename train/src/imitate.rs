@@ -435,7 +435,8 @@ impl ArmIkLabels {
             return false;
         }
         let ee = self.data.o_m_f[self.ee_frame];
-        let clip = |v: nalgebra::Vector3<f64>, max: f64| if v.norm() > max { v * (max / v.norm()) } else { v };
+        // The expert's EE task clips its errors the same way.
+        let clip = wqm_wbc::plan::Planner::clip;
         let e_p = clip(target.translation - ee.translation, self.max_error_m);
         let e_r = clip(wqm_models::spatial::log3(&(target.rotation * ee.rotation.transpose())), self.max_error_rad);
         let e = nalgebra::Vector6::new(e_p.x, e_p.y, e_p.z, e_r.x, e_r.y, e_r.z);
@@ -455,10 +456,9 @@ impl ArmIkLabels {
             let qj = q[model.joints()[joint].idx_q];
             let target_q = qj + self.gain * dq[c] + g[iv] / cfg.kp[k].max(1e-9);
             let a_ik = (target_q - cfg.default_joint_pos[k]) / contract.scale[k];
-            let clip = cfg.action_clip;
             let blended = w * a_ik + (1.0 - w) * f64::from(out[k]);
             if blended.is_finite() {
-                out[k] = blended.clamp(-clip, clip) as f32;
+                out[k] = blended.clamp(-cfg.action_clip, cfg.action_clip) as f32;
             }
         }
         true
