@@ -12,7 +12,7 @@ use std::hint::black_box;
 use wqm_models::Robot;
 use wqm_train::env::{EnvSettings, VecEnv};
 use wqm_train::learner::{ActorCritic, Dims, Learner, NetworkSettings, Rollout};
-use wqm_train::imitate::{ArmIkLabels, Expert, ExpertKind};
+use wqm_train::imitate::{ArmIkLabels, Expert, ExpertKind, WheelStanceLabels};
 use wqm_train::{actor_contract, Env, PpoSettings, PRIVILEGED_DIM};
 
 fn benches(c: &mut Criterion) {
@@ -63,6 +63,12 @@ fn benches(c: &mut Criterion) {
     let q = env.with_measurement(|m, _| m.q.clone());
     let target = env.target();
     g.bench_function("arm_ik_labels", |b| b.iter(|| black_box(ik.blend(&robot, &contract, &q, &target, 0.1, &mut label))));
+    // The wheels' stance labels (`wheel_labels = "stance"`): kinematics and four axle products.
+    let mut ws = WheelStanceLabels::new(&robot, &contract, 1.0, 0.5).expect("stance labels");
+    let qdot = env.with_measurement(|m, _| m.v.clone());
+    let contact = [true; 4];
+    let m = wqm_models::Measurement { t_s: 0.0, q: &q, v: &qdot, wheel_contact: &contact };
+    g.bench_function("wheel_stance_labels", |b| b.iter(|| black_box(ws.blend(&robot, &contract, &m, &target, 0.1, &mut label))));
     env.step(&label).expect("step");
     let model = ActorCritic::new(&NetworkSettings { latent_dim: 0, actor_hidden: vec![512, 256, 128], ..NetworkSettings::default() }, dims, &mut rng, &Default::default());
     let mut learner = Learner::new(model, PpoSettings::default(), dims);

@@ -16,10 +16,7 @@ fn main() -> anyhow::Result<()> {
     let mut t = wqm_train::Trainer::resume(&robot, ck, None)?;
     let contract = t.contract().clone();
     let im = t.settings.imitation.clone();
-    let mut expert = Expert::new(&robot, im.expert, im.expert_wbc.clone(), im.lookahead)?;
-    if im.arm_labels == wqm_train::imitate::ArmLabels::Ik {
-        expert = expert.with_arm_ik(&robot, &contract, im.arm_ik_gain, im.arm_ik_max_error)?;
-    }
+    let mut expert = Expert::new(&robot, im.expert, im.expert_wbc.clone(), im.lookahead)?.with_labels(&robot, &contract, &im)?;
     let weights = loss_weights(&contract, im.loss);
     let period = t.envs().envs()[0].decimation() as f64 * t.settings.env.sim.dt_s;
     let names: Vec<String> = contract.config.joint_names.clone();

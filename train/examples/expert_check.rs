@@ -2,7 +2,8 @@
 //! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
 //! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
 //! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`,
-//! `ARM_CLIP=m,rad`: the arm's labels from differential IK).
+//! `ARM_CLIP=m,rad`: the arm's labels from differential IK; `WHEELS=stance` or `reference`,
+//! `WHEEL_GAIN`, `WHEEL_SPEED`: the wheels' kinematic labels; `HEIGHT_MAX`: the highest target, m).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -29,6 +30,9 @@ fn main() -> anyhow::Result<()> {
     if let Some(d) = std::env::var("DIST_MAX").ok().and_then(|s| s.parse().ok()) {
         settings.target_distance_m[1] = d;
     }
+    if let Some(h) = std::env::var("HEIGHT_MAX").ok().and_then(|s| s.parse().ok()) {
+        settings.target_height_m[1] = h;
+    }
     if let Some(v) = std::env::var("SPEED_MAX").ok().and_then(|s| s.parse().ok()) {
         settings.eps_speed[1] = v;
     }
@@ -53,6 +57,16 @@ fn main() -> anyhow::Result<()> {
             None => None,
         };
         expert = expert.with_arm_ik(&robot, &contract, scale("ARM_GAIN"), clip)?;
+    }
+    // WHEELS=stance: the wheels' labels toward the target's stance (`imitation.wheel_labels =
+    // "stance"`), WHEEL_GAIN its gain (1/s) and WHEEL_SPEED its largest speed (m/s, default 0.5);
+    // WHEELS=reference: along the expert's own trunk reference (yaw rate at most 0.5 rad/s).
+    let speed = std::env::var("WHEEL_SPEED").ok().map_or(Ok(0.5), |s| s.parse::<f64>())?;
+    match std::env::var("WHEELS").as_deref() {
+        Ok("stance") => expert = expert.with_wheel_stance(&robot, &contract, scale("WHEEL_GAIN"), speed)?,
+        Ok("reference") => expert = expert.with_wheel_reference(&robot, &contract, speed, 0.5)?,
+        Ok(other) => anyhow::bail!("WHEELS={other}: expected stance or reference"),
+        Err(_) => {}
     }
     expert.reset(&env);
     let period = dec as f64 * 0.002;

@@ -13,7 +13,8 @@
 //!
 //! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). With
 //! `arm_labels = "ik"` the arm's labels are joint targets from a step of differential IK toward
-//! the target instead ([`ArmIkLabels`]). Each round,
+//! the target instead ([`ArmIkLabels`]); with `wheel_labels = "stance"` the wheels' labels are
+//! absolute rolling speeds toward a stance read from the target ([`WheelStanceLabels`]). Each round,
 //! every environment runs episodes acted by the expert (through the same PD, with probability
 //! `beta`, drawn per episode) or by the current policy's mean action; every visited state gets the
 //! expert's label; the aggregated data set trains the actor's mean (with a residual head, the
@@ -80,6 +81,25 @@ pub enum ArmLabels {
     Ik,
 }
 
+/// How the four wheels' labels are formed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WheelLabels {
+    /// The inverse of the wheels' velocity PD at the expert's torque (default): the measured
+    /// speed plus the torque over `Kd`.
+    #[default]
+    Torque,
+    /// The measured speed replaced by the rolling speed that drives the trunk along its heading
+    /// to the stance the target asks for (the expert's torque over `Kd` kept), blended with the
+    /// torque labels by the phase (see [`WheelStanceLabels`]).
+    Stance,
+    /// The measured speed replaced by the rolling speed that moves the trunk at the speed and
+    /// yaw rate the expert's own trunk reference asks for (its PD's steady rates, `kp/kd` times
+    /// the clipped errors; the torque over `Kd` kept), at every phase (see
+    /// [`WheelStanceLabels::blend_reference`]).
+    Reference,
+}
+
 /// The imitation phase (`[imitation]`; `rounds = 0`, the default, skips it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -141,6 +161,12 @@ pub struct ImitationSettings {
     /// at the legs' expense (measured on the bundled recipe in `models/policies/README.md`: a
     /// factor of 10 lowered the EE errors and raised the falls).
     pub arm_loss_factor: f64,
+    /// Factor on the squared error of the four wheels' actions in the loss (default 1). The
+    /// torque weights give a wheel's speed command about a sixth of a leg's weight (`Kd s_w`
+    /// over its torque limit), so the fit leaves the wheels' speeds least precise; in a
+    /// skid-steered turn, where the wheels slide against each other, that error is a yaw moment
+    /// and a sideways force on the legs.
+    pub wheel_loss_factor: f64,
     /// How the arm's labels are formed (`torque`, the default, or `ik`). With torque labels an
     /// EE error moves the light arm's targets by a few hundredths of a radian, the order of the
     /// fit's error, so the policy settles off the target; with `ik` it moves them by the joint
@@ -155,6 +181,30 @@ pub struct ImitationSettings {
     /// step, m and rad (default: the expert's `ee.max_error_m` and `ee.max_error_rad`). The
     /// largest step one label asks for is `arm_ik_gain` times these.
     pub arm_ik_max_error: Option<[f64; 2]>,
+    /// How the wheels' labels are formed (`torque`, the default, `stance` or `reference`). A
+    /// torque label is the measured speed plus the expert's torque over `Kd`, so a fitted speed
+    /// error is integrated: the label at the next state repeats it on top of the speed it
+    /// caused, and the trunk drifts. The kinematic labels put a commanded speed (from where the
+    /// target is, or from the expert's trunk reference) in the measured speed's place, so a
+    /// fitted error stays a bounded speed error.
+    pub wheel_labels: WheelLabels,
+    /// With `wheel_labels = "stance"`: the gain from the trunk's distance to its stance along the
+    /// heading to its speed, 1/s (default 1).
+    pub wheel_stance_gain: f64,
+    /// With `wheel_labels = "stance"` or `"reference"`: the largest trunk speed a label asks for, m/s (default 0.5).
+    pub wheel_stance_max_speed_mps: f64,
+    /// With `wheel_labels = "stance"`: the gain from the trunk's yaw error (to the heading the
+    /// target's orientation asks for, as the WBC's planner reads it) to its yaw rate, 1/s
+    /// (default 0: the labels do not turn the trunk, the turn stays the expert's). With a
+    /// positive gain the wheels spin against each other (skid steering) and the speed along the
+    /// heading fades out as the yaw error grows to `wheel_stance_turn_first_rad`.
+    pub wheel_stance_yaw_gain: f64,
+    /// With a positive `wheel_stance_yaw_gain`, or `wheel_labels = "reference"`: the largest yaw
+    /// rate a label asks for, rad/s (default 0.5).
+    pub wheel_stance_max_yaw_rate_rad_s: f64,
+    /// With a positive `wheel_stance_yaw_gain`: the yaw error from which the trunk only turns,
+    /// rad (default 0.5, the WBC's `drive.max_yaw_error_rad`).
+    pub wheel_stance_turn_first_rad: f64,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -183,9 +233,16 @@ impl Default for ImitationSettings {
             action_noise: 0.0,
             loss: ImitationLoss::Torque,
             arm_loss_factor: 1.0,
+            wheel_loss_factor: 1.0,
             arm_labels: ArmLabels::Torque,
             arm_ik_gain: 1.0,
             arm_ik_max_error: None,
+            wheel_labels: WheelLabels::Torque,
+            wheel_stance_gain: 1.0,
+            wheel_stance_max_speed_mps: 0.5,
+            wheel_stance_yaw_gain: 0.0,
+            wheel_stance_max_yaw_rate_rad_s: 0.5,
+            wheel_stance_turn_first_rad: 0.5,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -214,6 +271,9 @@ impl ImitationSettings {
         if !(self.arm_loss_factor > 0.0 && self.arm_loss_factor.is_finite()) {
             return Err(format!("imitation.arm_loss_factor = {}: expected a positive factor", self.arm_loss_factor));
         }
+        if !(self.wheel_loss_factor > 0.0 && self.wheel_loss_factor.is_finite()) {
+            return Err(format!("imitation.wheel_loss_factor = {}: expected a positive factor", self.wheel_loss_factor));
+        }
         if !(self.arm_ik_gain > 0.0 && self.arm_ik_gain <= 2.0) {
             return Err(format!("imitation.arm_ik_gain = {}: expected a fraction of the EE error in (0, 2]", self.arm_ik_gain));
         }
@@ -221,6 +281,21 @@ impl ImitationSettings {
             if !(m > 0.0 && r > 0.0 && m.is_finite() && r.is_finite()) {
                 return Err(format!("imitation.arm_ik_max_error = [{m}, {r}]: expected positive clips [m, rad]"));
             }
+        }
+        if !(self.wheel_stance_gain > 0.0 && self.wheel_stance_gain.is_finite()) {
+            return Err(format!("imitation.wheel_stance_gain = {}: expected a positive gain, 1/s", self.wheel_stance_gain));
+        }
+        if !(self.wheel_stance_max_speed_mps > 0.0 && self.wheel_stance_max_speed_mps.is_finite()) {
+            return Err(format!("imitation.wheel_stance_max_speed_mps = {}: expected a positive speed, m/s", self.wheel_stance_max_speed_mps));
+        }
+        if !(self.wheel_stance_yaw_gain >= 0.0 && self.wheel_stance_yaw_gain.is_finite()) {
+            return Err(format!("imitation.wheel_stance_yaw_gain = {}: expected a gain of 0 or more, 1/s", self.wheel_stance_yaw_gain));
+        }
+        if !(self.wheel_stance_max_yaw_rate_rad_s > 0.0 && self.wheel_stance_max_yaw_rate_rad_s.is_finite()) {
+            return Err(format!("imitation.wheel_stance_max_yaw_rate_rad_s = {}: expected a positive yaw rate, rad/s", self.wheel_stance_max_yaw_rate_rad_s));
+        }
+        if !(self.wheel_stance_turn_first_rad > 0.0 && self.wheel_stance_turn_first_rad.is_finite()) {
+            return Err(format!("imitation.wheel_stance_turn_first_rad = {}: expected a positive angle, rad", self.wheel_stance_turn_first_rad));
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
             return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
@@ -362,6 +437,9 @@ pub struct Expert {
     tau: Vec<f64>,
     lookahead: bool,
     arm_ik: Option<ArmIkLabels>,
+    wheel_stance: Option<WheelStanceLabels>,
+    /// The wheels' labels follow the expert's trunk reference (`wheel_labels = "reference"`).
+    wheel_reference: bool,
 }
 
 /// The arm's labels from a step of differential inverse kinematics (`arm_labels = "ik"`).
@@ -465,6 +543,204 @@ impl ArmIkLabels {
     }
 }
 
+/// The wheels' labels from the stance the target asks for (`wheel_labels = "stance"`).
+///
+/// With `h` the trunk's heading (its x axis on the ground), `p_t - p_b` the target less the
+/// base origin, `d` the stand pose's EE distance in front of the base origin, `a` a wheel's
+/// axis in the world and `r_c` the rim point under its axle less its centre (the WBC's rolling
+/// contact):
+///
+/// ```text
+/// v  = clip(k (h . (p_t - p_b) - d), v_max)          (k = wheel_stance_gain, v_max = wheel_stance_max_speed_mps)
+/// w* = -v / (h . (a x r_c))                           (no slip at r_c along h with the centre at v along h)
+/// a  = a_torque + (1 - D) (w* - qdot) / s_w           (a_torque = (qdot + tau / Kd) / s_w)
+/// ```
+///
+/// that is, the measured speed in the torque label is replaced by `w*` and the expert's torque
+/// kept: the PD gives the expert's torque at `qdot = w*` and pulls a speed off `w*` back to it
+/// (the wheels' torques balance the trunk, so they cannot be dropped). While the expert
+/// skid-steers (`WbcStatus::skidding`) its wheels slide, their speeds are not rolling speeds,
+/// and the torque labels stay.
+///
+/// With a positive `wheel_stance_yaw_gain` `k_psi` the trunk also turns toward the heading
+/// `psi*` the target's orientation asks for (the yaw of `R_target R_ee,stand^T`, as the WBC's
+/// planner reads it): `psi_dot = clip(k_psi wrap(psi* - psi), psi_dot_max)`, `v` is scaled by
+/// `clip(1 - |psi* - psi| / turn_first, 0, 1)`, and each wheel adds the spin that rolls its centre
+/// `p_c` at `psi_dot z x (p_c - p_b)` along its rolling direction `c = a x r_c`:
+/// `-psi_dot (z x (p_c - p_b)) . c / |c|^2` (the sideways part slips: skid steering).
+///
+/// The stance is where the target lies in front of the trunk as the stand pose's EE does, so the
+/// arm works near its stand posture (the seed's nominal deviation); the trunk drives toward it
+/// along its heading only, as the wheels roll (the turn stays the expert's). The speed is a
+/// function of what the policy observes (the target and gravity in the base frame, the legs'
+/// joints for the wheel axes), not of the measured wheel speed, so a fitted error gives a
+/// bounded speed error instead of one that the next label repeats. The wheel's rolling speed
+/// neglects its shank's own rotation about the axle.
+pub struct WheelStanceLabels {
+    data: wqm_models::Data,
+    gain: f64,
+    max_speed_mps: f64,
+    yaw_gain: f64,
+    max_yaw_rate: f64,
+    turn_first_rad: f64,
+    /// The stand pose's EE orientation in the base frame.
+    ee_nominal: nalgebra::Matrix3<f64>,
+    /// The stand pose's EE distance in front of the base origin (along the base's x), m.
+    standoff_m: f64,
+    radius_m: f64,
+    base_frame: usize,
+    /// Per wheel: the joint's body, its axis in that body, the contract's action index, the
+    /// joint's velocity index.
+    wheels: Vec<(usize, nalgebra::Vector3<f64>, usize, usize)>,
+}
+
+impl WheelStanceLabels {
+    /// The labeller for `robot`'s wheels under `contract`.
+    pub fn new(robot: &Robot, contract: &Contract, gain: f64, max_speed_mps: f64) -> Result<Self> {
+        let model = &robot.model;
+        let wheels = robot
+            .ids
+            .wheel
+            .iter()
+            .map(|&j| {
+                let joint = &model.joints()[j];
+                let k = contract.joint_map.iter().position(|&c| c == j);
+                k.map(|k| (joint.body, joint.axis, k, joint.idx_v)).ok_or_else(|| anyhow::anyhow!("wheel joint {} is not in the policy's contract", joint.name))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut data = wqm_models::Data::new(model);
+        let stand = robot.pose_q("stand")?;
+        wqm_models::forward_kinematics(model, &mut data, &stand)?;
+        wqm_models::update_frame_placements(model, &mut data);
+        let base = data.o_m_f[robot.ids.base_frame];
+        let ee = data.o_m_f[robot.ids.ee_frame];
+        let standoff_m = base.inverse().act_point(&ee.translation).x;
+        let ee_nominal = base.rotation.transpose() * ee.rotation;
+        Ok(Self {
+            data,
+            gain,
+            max_speed_mps,
+            yaw_gain: 0.0,
+            max_yaw_rate: 0.5,
+            turn_first_rad: 0.5,
+            ee_nominal,
+            standoff_m,
+            radius_m: robot.spec.wheel_radius_m,
+            base_frame: robot.ids.base_frame,
+            wheels,
+        })
+    }
+
+    /// The same labeller turning the trunk toward the target's heading at `yaw_gain` (1/s), at
+    /// most `max_yaw_rate` (rad/s), driving only once the yaw error is under `turn_first_rad`.
+    pub fn with_turn(mut self, yaw_gain: f64, max_yaw_rate: f64, turn_first_rad: f64) -> Self {
+        self.yaw_gain = yaw_gain;
+        self.max_yaw_rate = max_yaw_rate;
+        self.turn_first_rad = turn_first_rad;
+        self
+    }
+
+    /// The stand pose's EE distance in front of the base origin, m (the stance's standoff).
+    pub fn standoff_m(&self) -> f64 {
+        self.standoff_m
+    }
+
+    /// The trunk speed along its heading (m/s) and yaw rate (rad/s) the labels ask for at `q`,
+    /// the heading and the base origin.
+    fn speed(&mut self, robot: &Robot, q: &nalgebra::DVector<f64>, target: &wqm_models::SE3) -> Option<(f64, f64, nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> {
+        let (h, base) = self.heading(robot, q)?;
+        let along = h.dot(&(target.translation - base.translation));
+        let mut v = (self.gain * (along - self.standoff_m)).clamp(-self.max_speed_mps, self.max_speed_mps);
+        let mut yaw_rate = 0.0;
+        if self.yaw_gain > 0.0 {
+            let wanted = wqm_wbc::plan::yaw_of(&(target.rotation * self.ee_nominal.transpose()));
+            let error = wqm_wbc::plan::wrap_angle(wanted - h.y.atan2(h.x));
+            yaw_rate = (self.yaw_gain * error).clamp(-self.max_yaw_rate, self.max_yaw_rate);
+            v *= (1.0 - error.abs() / self.turn_first_rad).clamp(0.0, 1.0);
+        }
+        (v.is_finite() && yaw_rate.is_finite()).then_some((v, yaw_rate, h, base.translation))
+    }
+
+    /// Blends the wheels' stance labels into `out` (torque labels of every action, from the
+    /// measurement `m`) with weight `1 - d`. Returns false (leaving `out` alone) where the model cannot be evaluated or the
+    /// trunk's heading is undefined (pointing straight up or down).
+    pub fn blend(&mut self, robot: &Robot, contract: &Contract, m: &wqm_models::Measurement<'_>, target: &wqm_models::SE3, d: f64, out: &mut [f32]) -> bool {
+        let Some((v, yaw_rate, h, origin)) = self.speed(robot, m.q, target) else { return false };
+        self.apply(contract, m.v, (v, yaw_rate), (&h, &origin), (1.0 - d).clamp(0.0, 1.0), out);
+        true
+    }
+
+    /// Sets the wheels' labels in `out` (torque labels at the measurement `m`) to the rolling
+    /// speeds, plus the expert's torque over `Kd`, that move the trunk as the expert's
+    /// trunk reference `reference` (`WbcStatus::trunk_reference`) asks: the steady speed and
+    /// yaw rate of its PD, `(kp/kd)` times the errors along the heading and in yaw, plus the
+    /// reference's own rates, clipped to the labeller's largest speed and yaw rate.
+    /// `drive` holds the gains. Returns false (leaving `out` alone) where the model cannot be
+    /// evaluated or the heading is undefined.
+    pub fn blend_reference(&mut self, robot: &Robot, contract: &Contract, m: &wqm_models::Measurement<'_>, reference: &[f64; 6], drive: &wqm_wbc::DriveSettings, out: &mut [f32]) -> bool {
+        let Some((h, base)) = self.heading(robot, m.q) else { return false };
+        let origin = base.translation;
+        let error = nalgebra::Vector3::new(reference[0] - origin.x, reference[1] - origin.y, 0.0);
+        let rate = nalgebra::Vector3::new(reference[3], reference[4], 0.0);
+        let v = (drive.kp_xy / drive.kd_xy.max(1e-9) * h.dot(&error) + h.dot(&rate)).clamp(-self.max_speed_mps, self.max_speed_mps);
+        let yaw_error = wqm_wbc::plan::wrap_angle(reference[2] - h.y.atan2(h.x));
+        let yaw_rate = (drive.kp_yaw / drive.kd_yaw.max(1e-9) * yaw_error + reference[5]).clamp(-self.max_yaw_rate, self.max_yaw_rate);
+        if !(v.is_finite() && yaw_rate.is_finite()) {
+            return false;
+        }
+        self.apply(contract, m.v, (v, yaw_rate), (&h, &origin), 1.0, out);
+        true
+    }
+
+    /// The kinematics at `q`: the trunk's heading on the ground and the base placement.
+    fn heading(&mut self, robot: &Robot, q: &nalgebra::DVector<f64>) -> Option<(nalgebra::Vector3<f64>, wqm_models::SE3)> {
+        let model = &robot.model;
+        wqm_models::forward_kinematics(model, &mut self.data, q).ok()?;
+        wqm_models::update_frame_placements(model, &mut self.data);
+        let base = self.data.o_m_f[self.base_frame];
+        let x = base.rotation.column(0);
+        let h = nalgebra::Vector3::new(x[0], x[1], 0.0);
+        let norm = h.norm();
+        (norm > 1e-6).then(|| (h / norm, base))
+    }
+
+    /// Moves the wheels' torque labels in `out` (`(qdot + tau/Kd)/s`) by `w` toward
+    /// `(w* + tau/Kd)/s`: the measured speed `qdot` (from `qdot_all`, the measured velocities)
+    /// replaced by the kinematic speed `w*` that moves the trunk at `v` along `h` and turns it at
+    /// `yaw_rate` about `origin` (the kinematics of the last `heading` call). The expert's torque
+    /// is kept: at `qdot = w*` the PD gives it, and a speed off `w*` is pulled back to it.
+    fn apply(&self, contract: &Contract, qdot_all: &nalgebra::DVector<f64>, (v, yaw_rate): (f64, f64), (h, origin): (&nalgebra::Vector3<f64>, &nalgebra::Vector3<f64>), w: f64, out: &mut [f32]) {
+        let clip = contract.config.action_clip;
+        for &(body, axis, k, iv) in &self.wheels {
+            let wheel = self.data.o_m_i[body];
+            let a = wheel.rotation * axis;
+            // The rim point under the axle (the WBC's rolling contact): no slip there along the
+            // heading, `h . (v_centre + w a x r_c) = 0` with `h . v_centre = v`.
+            let down = -nalgebra::Vector3::z();
+            let in_plane = down - a * a.dot(&down);
+            if in_plane.norm() <= 1e-6 {
+                continue;
+            }
+            let r_c = in_plane.normalize() * self.radius_m;
+            // The centre's velocity per unit of spin is -c (c = a x r_c, |c| = r).
+            let c = a.cross(&r_c);
+            let per_spin = h.dot(&c);
+            // An axle along the heading does not roll the trunk forward: keep the torque label.
+            if per_spin.abs() <= 0.1 * self.radius_m {
+                continue;
+            }
+            // The turn's share: the spin that rolls the centre at the yaw's velocity along -c.
+            let turn = nalgebra::Vector3::z().cross(&(wheel.translation - origin)) * yaw_rate;
+            let spin = -v / per_spin - turn.dot(&c) / c.norm_squared();
+            let measured = qdot_all[iv];
+            let blended = f64::from(out[k]) + w * (spin - measured) / contract.scale[k];
+            if blended.is_finite() {
+                out[k] = blended.clamp(-clip, clip) as f32;
+            }
+        }
+    }
+}
+
 impl std::fmt::Debug for Expert {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Expert").field("name", &self.wbc.name()).finish()
@@ -481,13 +757,50 @@ impl Expert {
             ExpertKind::Hqp => Mode::Hierarchical,
         };
         let wbc = WbcController::new(robot, mode, settings)?;
-        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None })
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false })
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
     pub fn with_arm_ik(mut self, robot: &Robot, contract: &Contract, gain: f64, max_error: Option<[f64; 2]>) -> Result<Self> {
         self.arm_ik = Some(ArmIkLabels::new(robot, contract, self.wbc.settings(), gain, max_error)?);
         Ok(self)
+    }
+
+    /// The same expert with the wheels' labels from [`WheelStanceLabels`] (`wheel_labels = "stance"`).
+    pub fn with_wheel_stance(mut self, robot: &Robot, contract: &Contract, gain: f64, max_speed_mps: f64) -> Result<Self> {
+        self.wheel_stance = Some(WheelStanceLabels::new(robot, contract, gain, max_speed_mps)?);
+        Ok(self)
+    }
+
+    /// The same expert with the wheels' labels from its own trunk reference
+    /// ([`WheelStanceLabels::blend_reference`], `wheel_labels = "reference"`), at most
+    /// `max_speed_mps` and `max_yaw_rate` (rad/s).
+    pub fn with_wheel_reference(mut self, robot: &Robot, contract: &Contract, max_speed_mps: f64, max_yaw_rate: f64) -> Result<Self> {
+        self.wheel_stance = Some(WheelStanceLabels::new(robot, contract, 1.0, max_speed_mps)?.with_turn(0.0, max_yaw_rate, 1.0));
+        self.wheel_reference = true;
+        Ok(self)
+    }
+
+    /// The same expert with the arm's and the wheels' labels as `settings` ask.
+    pub fn with_labels(self, robot: &Robot, contract: &Contract, settings: &ImitationSettings) -> Result<Self> {
+        let expert = match settings.arm_labels {
+            ArmLabels::Torque => self,
+            ArmLabels::Ik => self.with_arm_ik(robot, contract, settings.arm_ik_gain, settings.arm_ik_max_error)?,
+        };
+        match settings.wheel_labels {
+            WheelLabels::Torque => Ok(expert),
+            WheelLabels::Stance => {
+                let mut expert = expert.with_wheel_stance(robot, contract, settings.wheel_stance_gain, settings.wheel_stance_max_speed_mps)?;
+                expert.wheel_stance = expert.wheel_stance.map(|w| w.with_turn(settings.wheel_stance_yaw_gain, settings.wheel_stance_max_yaw_rate_rad_s, settings.wheel_stance_turn_first_rad));
+                Ok(expert)
+            }
+            WheelLabels::Reference => expert.with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s),
+        }
+    }
+
+    /// The expert's status of the last [`Expert::label`] call.
+    pub fn status(&self) -> &wqm_wbc::WbcStatus {
+        self.wbc.status()
     }
 
     /// The expert's torques of the last [`Expert::label`] call (model joint order).
@@ -505,7 +818,7 @@ impl Expert {
     /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
     /// whether the expert solved (a fallback still gives a label: its fallback torques).
     pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
-        let Self { wbc, tau, lookahead, arm_ik } = self;
+        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference } = self;
         env.with_measurement(|m, command| {
             let status = wbc.control(m, command, tau);
             let model = &env.robot().model;
@@ -525,11 +838,18 @@ impl Expert {
                 };
                 out[k] = if a.is_finite() { a.clamp(-clip, clip) as f32 } else { 0.0 };
             }
-            let kinematic = match arm_ik {
-                Some(ik) => ik.blend(env.robot(), contract, m.q, &command.world_from_target, wbc.status().phase_d, out),
+            let d = wbc.status().phase_d;
+            let target = &command.world_from_target;
+            let arm = arm_ik.as_mut().is_none_or(|ik| ik.blend(env.robot(), contract, m.q, target, d, out));
+            // While the expert skid-steers, its wheels slide: their speeds are not the trunk's
+            // rolling speeds, so the torque labels stay.
+            let wheels = match wheel_stance.as_mut() {
+                _ if wbc.status().skidding => true,
+                Some(ws) if *wheel_reference => ws.blend_reference(env.robot(), contract, m, &wbc.status().trunk_reference, &wbc.settings().drive, out),
+                Some(ws) => ws.blend(env.robot(), contract, m, target, d, out),
                 None => true,
             };
-            kinematic && matches!(status, wqm_models::ControlStatus::Ok)
+            arm && wheels && matches!(status, wqm_models::ControlStatus::Ok)
         })
     }
 }
@@ -600,7 +920,8 @@ pub struct Imitation {
     rng: ChaCha8Rng,
     /// The acted actions' noise (its own stream: without noise the other draws are unchanged).
     noise_rng: ChaCha8Rng,
-    /// Per action: the loss's weight (`loss_weights`, the arm's times `sqrt(arm_loss_factor)`).
+    /// Per action: the loss's weight (`loss_weights`, the arm's times `sqrt(arm_loss_factor)`,
+    /// the wheels' times `sqrt(wheel_loss_factor)`).
     weights: Vec<f32>,
 }
 
@@ -618,22 +939,25 @@ impl Imitation {
             bail!("imitation trains a plain actor on the observation: set network.latent_dim = 0 (the expert's full-state view takes the teacher's place)");
         }
         let experts = (0..trainer.envs().len())
-            .map(|_| {
-                let expert = Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead)?;
-                match settings.arm_labels {
-                    ArmLabels::Torque => Ok(expert),
-                    ArmLabels::Ik => expert.with_arm_ik(robot, trainer.contract(), settings.arm_ik_gain, settings.arm_ik_max_error),
-                }
-            })
+            .map(|_| Expert::new(robot, settings.expert, settings.expert_wbc.clone(), settings.lookahead)?.with_labels(robot, trainer.contract(), &settings))
             .collect::<Result<Vec<_>>>()?;
         let rng = crate::trainer::stream(trainer.settings.seed, 2_000_000);
         let noise_rng = crate::trainer::stream(trainer.settings.seed, 2_000_001);
         let contract = trainer.contract();
         let arm_factor = settings.arm_loss_factor.sqrt() as f32;
+        let wheel_factor = settings.wheel_loss_factor.sqrt() as f32;
         let weights = loss_weights(contract, settings.loss)
             .into_iter()
             .zip(&contract.joint_map)
-            .map(|(w, j)| if robot.ids.arm.contains(j) { w * arm_factor } else { w })
+            .map(|(w, j)| {
+                if robot.ids.arm.contains(j) {
+                    w * arm_factor
+                } else if robot.ids.wheel.contains(j) {
+                    w * wheel_factor
+                } else {
+                    w
+                }
+            })
             .collect();
         let mut im = Self { expert_acts: vec![true; experts.len()], experts, data: DataSet::default(), round: 0, log: Vec::new(), settings, rng, noise_rng, weights };
         trainer.envs_mut().reset_all().map_err(anyhow::Error::msg)?;
@@ -712,7 +1036,8 @@ impl Imitation {
         let fresh = trainer.normalize_obs(&new_obs, false);
         let fresh_mu = trainer.learner.actor_mean(&fresh, &[], &[], new_obs.len() / od);
         let weights = self.weights.clone();
-        // The fresh-state loss without `arm_loss_factor`, comparable between runs.
+        // The fresh-state loss without `arm_loss_factor` and `wheel_loss_factor`, comparable
+        // between runs.
         let fresh_loss = weighted_sq_error(&fresh_mu, &new_labels, &loss_weights(&contract, s.loss))
             / new_labels.len().max(1) as f64;
         self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);

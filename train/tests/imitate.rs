@@ -362,24 +362,28 @@ fn action_noise_moves_the_visited_states_and_repeats_with_the_seed() {
 }
 
 #[test]
-fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
+fn the_arm_and_wheel_loss_factors_weigh_their_own_actions_only() {
     let robot = Robot::wqm().unwrap();
     let mut settings = small(0);
     settings.imitation.arm_loss_factor = 9.0;
+    settings.imitation.wheel_loss_factor = 4.0;
     let (t, im) = start(&robot, &settings);
     let contract = t.contract().clone();
     let plain = wqm_train::imitate::loss_weights(&contract, settings.imitation.loss);
-    let mut arm = 0;
+    let (mut arm, mut wheel) = (0, 0);
     for (k, name) in contract.config.joint_names.iter().enumerate() {
         let f = im.weights()[k] / plain[k];
         if name.starts_with("arm_") {
             arm += 1;
             assert!((f - 3.0).abs() < 1e-6, "{name}: factor {f}");
+        } else if name.ends_with("_WHL") {
+            wheel += 1;
+            assert!((f - 2.0).abs() < 1e-6, "{name}: factor {f}");
         } else {
             assert!((f - 1.0).abs() < 1e-6, "{name}: factor {f}");
         }
     }
-    assert_eq!(arm, 6);
+    assert_eq!((arm, wheel), (6, 4));
     // Round 1 (the expert acts; the same untrained network): the fresh-state loss is logged
     // without the factor, so it is the same as without one, and the loss trained on is not.
     let first_round = |factor: f64| {
@@ -392,8 +396,12 @@ fn the_arm_loss_factor_weighs_the_six_arm_actions_only() {
     assert_eq!(one.fresh_loss, nine.fresh_loss);
     assert!((one.train_loss - nine.train_loss).abs() > 1e-3 * one.train_loss, "{} vs {}", one.train_loss, nine.train_loss);
     settings.imitation.arm_loss_factor = 0.0;
-    let e = Trainer::new(&robot, settings).unwrap_err().to_string();
+    let e = Trainer::new(&robot, settings.clone()).unwrap_err().to_string();
     assert!(e.contains("arm_loss_factor"), "{e}");
+    settings.imitation.arm_loss_factor = 1.0;
+    settings.imitation.wheel_loss_factor = -2.0;
+    let e = Trainer::new(&robot, settings).unwrap_err().to_string();
+    assert!(e.contains("wheel_loss_factor"), "{e}");
 }
 
 #[test]
@@ -507,4 +515,205 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
     assert!((ik_row.train_loss - torque_row.train_loss).abs() > 1e-3 * torque_row.train_loss, "{} vs {}", ik_row.train_loss, torque_row.train_loss);
     let e = toml::from_str::<ImitationSettings>("arm_labels = \"joint\"").unwrap_err().to_string();
     assert!(e.contains("torque") && e.contains("ik"), "{e}");
+}
+
+#[test]
+fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_experts_reference() {
+    use wqm_models::{compute_joint_jacobians, forward_kinematics, frame_jacobian, update_frame_placements, Data, ReferenceFrame, SE3};
+    use wqm_train::imitate::{WheelLabels, WheelStanceLabels};
+    let robot = Robot::wqm().unwrap();
+    let (contract, env, _) = common::moving_env(&robot);
+    let model = &robot.model;
+    let (q, qdot) = env.with_measurement(|m, _| (m.q.clone(), m.v.clone()));
+    let contact = vec![true; 4];
+    let meas = Measurement { t_s: 0.0, q: &q, v: &qdot, wheel_contact: &contact };
+    let mut data = Data::new(model);
+    forward_kinematics(model, &mut data, &q).unwrap();
+    update_frame_placements(model, &mut data);
+    compute_joint_jacobians(model, &mut data);
+    let base = data.o_m_f[robot.ids.base_frame];
+    let x = base.rotation.column(0);
+    let h = nalgebra::Vector3::new(x[0], x[1], 0.0).normalize();
+    let n = contract.joint_map.len();
+    let wheels: Vec<usize> = (0..n).filter(|&k| contract.is_wheel[k]).collect();
+    assert_eq!(wheels.len(), 4);
+    // Torque labels, the wheels' at zero torque: the measured speed over the action scale (a
+    // torque label is `(qdot + tau/Kd)/s`), so that a kinematic label is the kinematic speed.
+    let wheel_speed = |k: usize| qdot[model.joints()[contract.joint_map[k]].idx_v];
+    let torque_labels: Vec<f32> = (0..n).map(|k| if contract.is_wheel[k] { (wheel_speed(k) / contract.scale[k]) as f32 } else { 0.1 * k as f32 - 1.0 }).collect();
+    assert!(wheels.iter().any(|&k| wheel_speed(k).abs() > 1e-3), "the wheels turn in the moving state");
+    let (gain, v_max) = (1.5, 0.4);
+    let mut ws = WheelStanceLabels::new(&robot, &contract, gain, v_max).unwrap();
+    // The standoff is the stand pose's EE distance ahead of the base origin (about half a metre).
+    let standoff = ws.standoff_m();
+    assert!(standoff > 0.3 && standoff < 0.8, "standoff {standoff} m");
+    let target_at = |along: f64| SE3::new(base.rotation, base.translation + h * along + nalgebra::Vector3::new(-h.y, h.x, 0.0) * 0.2);
+    let mut label_for = |along: f64, d: f64| {
+        let mut label = torque_labels.clone();
+        assert!(ws.blend(&robot, &contract, &meas, &target_at(along), d, &mut label));
+        label
+    };
+    // The trunk motion a label's wheel speeds roll it at, checked on the model's own wheel
+    // Jacobians (not on the labeller's axle geometry): with the trunk translating at `u` along
+    // the heading and turning at `yaw_rate` about the base origin, and each wheel spinning at its
+    // label, the rim point under the axle must not slip along the wheel's rolling direction.
+    // Returns the largest slip over the wheels, m/s.
+    let r = robot.spec.wheel_radius_m;
+    let slip = |label: &[f32], u: f64, yaw_rate: f64| {
+        let mut worst: f64 = 0.0;
+        for &k in &wheels {
+            let joint = &model.joints()[contract.joint_map[k]];
+            let mut v = nalgebra::DVector::zeros(model.nv());
+            // The free flyer's rates are in the base frame.
+            v.fixed_rows_mut::<3>(0).copy_from(&(base.rotation.transpose() * (h * u)));
+            v.fixed_rows_mut::<3>(3).copy_from(&(base.rotation.transpose() * (nalgebra::Vector3::z() * yaw_rate)));
+            v[joint.idx_v] = f64::from(label[k]) * contract.scale[k];
+            // The wheel body's frame (the spin is in its Jacobian) and the rim point under it.
+            let frame = model.frames().iter().position(|f| f.body == joint.body && f.kind == wqm_models::FrameKind::Body).unwrap();
+            let mut jac = nalgebra::Matrix6xX::zeros(model.nv());
+            frame_jacobian(model, &data, frame, ReferenceFrame::LocalWorldAligned, &mut jac).unwrap();
+            let twist = &jac * &v;
+            let lin = twist.fixed_rows::<3>(0).into_owned();
+            let ang = twist.fixed_rows::<3>(3).into_owned();
+            let axle = data.o_m_f[frame].rotation * joint.axis;
+            let down = -nalgebra::Vector3::z();
+            let r_c = (down - axle * axle.dot(&down)).normalize() * r;
+            let rolling = axle.cross(&r_c).normalize();
+            let contact = lin + ang.cross(&r_c);
+            worst = worst.max(contact.dot(&rolling).abs());
+        }
+        worst
+    };
+    // Manipulation (D = 0), the target 0.1 m beyond the stance: the wheels roll the trunk forward
+    // at gain x 0.1 m; every other action is left alone.
+    let ahead = label_for(standoff + 0.1, 0.0);
+    let u = gain * 0.1;
+    assert!(slip(&ahead, u, 0.0) < 0.02 * u, "slip {} m/s at {u} m/s", slip(&ahead, u, 0.0));
+    assert!(slip(&ahead, 2.0 * u, 0.0) > 0.5 * u, "the check sees a wrong speed");
+    for k in (0..n).filter(|k| !wheels.contains(k)) {
+        assert_eq!(ahead[k], torque_labels[k], "{} left alone", contract.config.joint_names[k]);
+    }
+    // At the stance the wheels stop (an absolute zero speed, whatever the torque labels said);
+    // behind it they back up; far away the speed is clipped.
+    let at = label_for(standoff, 0.0);
+    assert!(wheels.iter().all(|&k| at[k].abs() < 1e-5), "{:?}", wheels.iter().map(|&k| at[k]).collect::<Vec<_>>());
+    // The expert's torque is kept on top: a torque label tau/Kd above the measured speed gives a
+    // kinematic label tau/Kd above the kinematic speed.
+    let mut with_torque: Vec<f32> = torque_labels.iter().enumerate().map(|(k, &l)| if contract.is_wheel[k] { l + 0.3 } else { l }).collect();
+    let mut fresh = WheelStanceLabels::new(&robot, &contract, gain, v_max).unwrap();
+    assert!(fresh.blend(&robot, &contract, &meas, &target_at(standoff), 0.0, &mut with_torque));
+    assert!(wheels.iter().all(|&k| (with_torque[k] - 0.3).abs() < 1e-5), "{:?}", wheels.iter().map(|&k| with_torque[k]).collect::<Vec<_>>());
+    let back = label_for(standoff - 0.1, 0.0);
+    assert!(slip(&back, -u, 0.0) < 0.02 * u, "backing up: slip {}", slip(&back, -u, 0.0));
+    let far = label_for(standoff + 3.0, 0.0);
+    assert!(slip(&far, v_max, 0.0) < 0.02 * v_max, "clipped at {v_max} m/s: slip {}", slip(&far, v_max, 0.0));
+    // Turning (a positive yaw gain): a target 0.1 m beyond the stance whose orientation asks for
+    // a heading 0.25 rad to the left turns the trunk at k_psi x 0.25 and drives it at half the
+    // speed (the drive fades out toward turn_first = 0.5 rad); far off the heading, it only
+    // turns, at the clipped rate. Without the gain (above) the same labels do not turn.
+    let (yaw_gain, max_yaw_rate) = (0.8, 0.3);
+    let mut turning = WheelStanceLabels::new(&robot, &contract, gain, v_max).unwrap().with_turn(yaw_gain, max_yaw_rate, 0.5);
+    let yaw = h.y.atan2(h.x);
+    let nominal = {
+        let stand = robot.pose_q("stand").unwrap();
+        let mut d = Data::new(model);
+        forward_kinematics(model, &mut d, &stand).unwrap();
+        update_frame_placements(model, &mut d);
+        d.o_m_f[robot.ids.base_frame].rotation.transpose() * d.o_m_f[robot.ids.ee_frame].rotation
+    };
+    let turned_target = |error: f64| {
+        let mut t = target_at(standoff + 0.1);
+        t.rotation = *nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw + error).matrix() * nominal;
+        t
+    };
+    let mut turn_label = |error: f64| {
+        let mut label = torque_labels.clone();
+        assert!(turning.blend(&robot, &contract, &meas, &turned_target(error), 0.0, &mut label));
+        label
+    };
+    let left = turn_label(0.25);
+    assert!(slip(&left, 0.5 * u, yaw_gain * 0.25) < 0.02 * u, "turning: slip {}", slip(&left, 0.5 * u, yaw_gain * 0.25));
+    assert!(slip(&left, 0.5 * u, 0.0) > 0.05 * u, "the check sees the turn");
+    let only_turn = turn_label(-2.0);
+    assert!(slip(&only_turn, 0.0, -max_yaw_rate) < 0.01, "turning in place: slip {}", slip(&only_turn, 0.0, -max_yaw_rate));
+    assert!(slip(&ahead, 0.0, 0.0) > 0.5 * u && slip(&ahead, u, 0.0) < 0.02 * u, "without the gain the labels drive straight");
+    // The expert's trunk reference (`wheel_labels = "reference"`): the steady rates of its PD,
+    // kp/kd times the errors, plus the reference's own rates, whatever the phase.
+    let drive = wqm_wbc::DriveSettings::default();
+    let (ratio_xy, ratio_yaw) = (drive.kp_xy / drive.kd_xy, drive.kp_yaw / drive.kd_yaw);
+    let mut by_ref = WheelStanceLabels::new(&robot, &contract, 1.0, 0.5).unwrap().with_turn(0.0, 0.5, 1.0);
+    let mut ref_label = |dx: f64, dyaw: f64, rate_along: f64| {
+        let p = base.translation + h * dx;
+        let reference = [p.x, p.y, yaw + dyaw, h.x * rate_along, h.y * rate_along, 0.0];
+        let mut label = torque_labels.clone();
+        assert!(by_ref.blend_reference(&robot, &contract, &meas, &reference, &drive, &mut label));
+        label
+    };
+    let still = ref_label(0.0, 0.0, 0.0);
+    assert!(wheels.iter().all(|&k| still[k].abs() < 1e-5), "on the reference the wheels stop");
+    let forward = ref_label(0.1, 0.0, 0.05);
+    let u_ref = ratio_xy * 0.1 + 0.05;
+    assert!(slip(&forward, u_ref, 0.0) < 0.02 * u_ref, "reference ahead: slip {}", slip(&forward, u_ref, 0.0));
+    let turn_ref = ref_label(0.0, 0.1, 0.0);
+    assert!(slip(&turn_ref, 0.0, ratio_yaw * 0.1) < 0.005, "reference turned: slip {}", slip(&turn_ref, 0.0, ratio_yaw * 0.1));
+    assert!(slip(&turn_ref, 0.0, 0.0) > 0.02, "the check sees the reference's turn");
+    // The expert labels with its own reference of the tick: a label's wheels are the labeller's
+    // on the expert's status, the legs and arm the torque labels; while the expert skid-steers
+    // (the WBC's defaults, on this state's target) the wheels slide and the torque labels stay.
+    let label_pair = |wbc: wqm_wbc::WbcSettings| {
+        let s = ImitationSettings { wheel_labels: WheelLabels::Reference, ..ImitationSettings::default() };
+        let mut expert = Expert::new(&robot, wqm_train::imitate::ExpertKind::Wqp, wbc.clone(), false).unwrap().with_labels(&robot, &contract, &s).unwrap();
+        let mut plain = Expert::new(&robot, wqm_train::imitate::ExpertKind::Wqp, wbc, false).unwrap();
+        expert.reset(&env);
+        plain.reset(&env);
+        let (mut with_ref, mut torque) = (vec![0.0f32; n], vec![0.0f32; n]);
+        assert!(expert.label(&env, &contract, 0.02, &mut with_ref));
+        assert!(plain.label(&env, &contract, 0.02, &mut torque));
+        (with_ref, torque, expert.status().clone())
+    };
+    let (skid_ref, skid_torque, skid_status) = label_pair(wqm_wbc::WbcSettings::default());
+    assert!(skid_status.skidding, "the default expert skid-steers toward this target");
+    assert_eq!(skid_ref, skid_torque);
+    let mut rolling = wqm_wbc::WbcSettings::default();
+    rolling.skid.enabled = false;
+    let (with_ref, torque, status) = label_pair(rolling);
+    assert!(!status.skidding);
+    let mut expected = torque.clone();
+    assert!(by_ref.blend_reference(&robot, &contract, &meas, &status.trunk_reference, &drive, &mut expected));
+    assert_eq!(with_ref, expected);
+    assert!(wheels.iter().any(|&k| (with_ref[k] - torque[k]).abs() > 1e-3), "the reference labels differ from the torque labels");
+    // Locomotion (D = 1): the torque labels; D = 1/2: halfway between the two.
+    assert_eq!(label_for(standoff + 0.1, 1.0), torque_labels);
+    let half = label_for(standoff + 0.1, 0.5);
+    for &k in &wheels {
+        let mid = 0.5 * (ahead[k] + torque_labels[k]);
+        assert!((half[k] - mid).abs() < 1e-5, "{}: {} vs {}", contract.config.joint_names[k], half[k], mid);
+    }
+    // The settings are checked by name and read from the training TOML; a round trains on them.
+    let bad = ImitationSettings { wheel_stance_gain: -1.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("wheel_stance_gain"));
+    let bad = ImitationSettings { wheel_stance_max_speed_mps: f64::NAN, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("wheel_stance_max_speed_mps"));
+    let bad = ImitationSettings { wheel_stance_yaw_gain: -0.5, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("wheel_stance_yaw_gain"));
+    let bad = ImitationSettings { wheel_stance_max_yaw_rate_rad_s: 0.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("wheel_stance_max_yaw_rate_rad_s"));
+    let bad = ImitationSettings { wheel_stance_turn_first_rad: -1.0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("wheel_stance_turn_first_rad"));
+    let parsed: ImitationSettings = toml::from_str("wheel_labels = \"stance\"\nwheel_stance_gain = 2.0\nwheel_stance_max_speed_mps = 0.3\nwheel_stance_yaw_gain = 1.5").unwrap();
+    assert_eq!((parsed.wheel_labels, parsed.wheel_stance_gain, parsed.wheel_stance_max_speed_mps), (WheelLabels::Stance, 2.0, 0.3));
+    assert_eq!((parsed.wheel_stance_yaw_gain, parsed.wheel_stance_max_yaw_rate_rad_s), (1.5, 0.5));
+    let e = toml::from_str::<ImitationSettings>("wheel_labels = \"ik\"").unwrap_err().to_string();
+    assert!(e.contains("torque") && e.contains("stance"), "{e}");
+    let first_round = |labels: WheelLabels| {
+        let mut s = small(0);
+        s.imitation.wheel_labels = labels;
+        // Rolling throughout: a skid-steering expert keeps the torque labels while it slides.
+        s.imitation.expert_wbc.skid.enabled = false;
+        let (mut t, mut im) = start(&robot, &s);
+        im.round(&mut t).unwrap()
+    };
+    let (stance_row, torque_row) = (first_round(WheelLabels::Stance), first_round(WheelLabels::Torque));
+    assert!(stance_row.samples > 0 && stance_row.train_loss.is_finite(), "{stance_row:?}");
+    assert!((stance_row.train_loss - torque_row.train_loss).abs() > 1e-3 * torque_row.train_loss, "{} vs {}", stance_row.train_loss, torque_row.train_loss);
 }

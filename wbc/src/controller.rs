@@ -70,6 +70,9 @@ pub struct WbcStatus {
     pub residuals: [f64; N_TASKS],
     /// The wheels slide this tick (skid steering).
     pub skidding: bool,
+    /// The trunk reference of the tick: world x and y (m), yaw (rad), their rates (m/s, rad/s),
+    /// `[x, y, yaw, vx, vy, yaw_rate]`.
+    pub trunk_reference: [f64; 6],
 
     /// The hierarchy levels that failed, and how, when the outcome is `Truncated`
     /// (`"QP 2: MaxIterations"`, several joined by `"; "`).
@@ -93,6 +96,7 @@ impl Default for WbcStatus {
             eps_ref: 0.0,
             residuals: [0.0; N_TASKS],
             skidding: false,
+            trunk_reference: [0.0; 6],
             truncated: None,
             fallback: None,
         }
@@ -301,6 +305,7 @@ impl WbcController {
         let refs = self.references(m.t_s, command);
         self.status.phase_d = refs.phase_d;
         self.status.eps_ref = refs.eps_ref;
+        self.status.trunk_reference = [refs.trunk_xy.x, refs.trunk_xy.y, refs.trunk_yaw, refs.trunk_velocity_xy.x, refs.trunk_velocity_xy.y, refs.trunk_yaw_rate];
         if self.skid_allowed {
             self.skid.update(&self.robot, &self.settings.skid, &self.tick, &refs, self.planner.plan());
         }
