@@ -13,8 +13,9 @@
 //!
 //! (the inverse of `tau = Kp (q* - q) - Kd qdot` and `tau_w = Kd (qdot* - qdot)`). With
 //! `arm_labels = "ik"` the arm's labels are joint targets from a step of differential IK toward
-//! the target instead ([`ArmIkLabels`]); with `wheel_labels = "stance"` the wheels' labels are
-//! absolute rolling speeds toward a stance read from the target ([`WheelStanceLabels`]). Each round,
+//! the target instead ([`ArmIkLabels`]); with `wheel_labels = "stance"` or `"reference"` the
+//! measured speed in the wheels' labels is replaced by a commanded rolling speed, toward a stance
+//! read from the target or along the expert's trunk reference ([`WheelStanceLabels`]). Each round,
 //! every environment runs episodes acted by the expert (through the same PD, with probability
 //! `beta`, drawn per episode) or by the current policy's mean action; every visited state gets the
 //! expert's label; the aggregated data set trains the actor's mean (with a residual head, the
@@ -191,7 +192,8 @@ pub struct ImitationSettings {
     /// With `wheel_labels = "stance"`: the gain from the trunk's distance to its stance along the
     /// heading to its speed, 1/s (default 1).
     pub wheel_stance_gain: f64,
-    /// With `wheel_labels = "stance"` or `"reference"`: the largest trunk speed a label asks for, m/s (default 0.5).
+    /// With `wheel_labels = "stance"` or `"reference"`: the largest trunk speed a label asks
+    /// for, m/s (default 0.5).
     pub wheel_stance_max_speed_mps: f64,
     /// With `wheel_labels = "stance"`: the gain from the trunk's yaw error (to the heading the
     /// target's orientation asks for, as the WBC's planner reads it) to its yaw rate, 1/s
@@ -662,8 +664,8 @@ impl WheelStanceLabels {
     }
 
     /// Blends the wheels' stance labels into `out` (torque labels of every action, from the
-    /// measurement `m`) with weight `1 - d`. Returns false (leaving `out` alone) where the model cannot be evaluated or the
-    /// trunk's heading is undefined (pointing straight up or down).
+    /// measurement `m`) with weight `1 - d`. Returns false (leaving `out` alone) where the model
+    /// cannot be evaluated or the trunk's heading is undefined (pointing straight up or down).
     pub fn blend(&mut self, robot: &Robot, contract: &Contract, m: &wqm_models::Measurement<'_>, target: &wqm_models::SE3, d: f64, out: &mut [f32]) -> bool {
         let Some((v, yaw_rate, h, origin)) = self.speed(robot, m.q, target) else { return false };
         self.apply(contract, m.v, (v, yaw_rate), (&h, &origin), (1.0 - d).clamp(0.0, 1.0), out);
@@ -716,16 +718,12 @@ impl WheelStanceLabels {
             let a = wheel.rotation * axis;
             // The rim point under the axle (the WBC's rolling contact): no slip there along the
             // heading, `h . (v_centre + w a x r_c) = 0` with `h . v_centre = v`.
-            let down = -nalgebra::Vector3::z();
-            let in_plane = down - a * a.dot(&down);
-            if in_plane.norm() <= 1e-6 {
-                continue;
-            }
-            let r_c = in_plane.normalize() * self.radius_m;
+            let r_c = wqm_wbc::kinematics::rim_offset(&a, self.radius_m);
             // The centre's velocity per unit of spin is -c (c = a x r_c, |c| = r).
             let c = a.cross(&r_c);
             let per_spin = h.dot(&c);
-            // An axle along the heading does not roll the trunk forward: keep the torque label.
+            // An axle along the heading (or upright) does not roll the trunk forward: keep the
+            // torque label.
             if per_spin.abs() <= 0.1 * self.radius_m {
                 continue;
             }

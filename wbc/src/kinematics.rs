@@ -45,6 +45,16 @@ impl FrameKin {
     }
 }
 
+/// The rolling contact's offset from the wheel centre, world-aligned: the lowest rim point of a
+/// wheel of `radius` spinning about the world axis `axis` (-z projected on the wheel plane;
+/// straight down when the axle is vertical, a configuration the wqm's legs cannot reach).
+pub fn rim_offset(axis: &Vector3<f64>, radius: f64) -> Vector3<f64> {
+    let down = Vector3::new(0.0, 0.0, -1.0);
+    let in_plane = down - axis * axis.dot(&down);
+    let dir = if in_plane.norm() > 1e-6 { in_plane.normalize() } else { down };
+    dir * radius
+}
+
 /// The rolling contact of one wheel: the point of the wheel rim under the wheel centre.
 ///
 /// With `r_c` from the centre to the lowest point of the rim (in the wheel plane, toward the
@@ -142,12 +152,7 @@ impl TickData {
             c.active = contact.get(i).copied().unwrap_or(false);
             let centre = c.wheel.world_from_frame.translation;
             let axis = c.wheel.world_from_frame.rotation * robot.model.joints()[robot.ids.wheel[i]].axis;
-            // Lowest rim point: -z projected on the wheel plane (falls back to -z when the axle
-            // is vertical, a configuration the wqm's legs cannot reach).
-            let down = Vector3::new(0.0, 0.0, -1.0);
-            let in_plane = down - axis * axis.dot(&down);
-            let dir = if in_plane.norm() > 1e-6 { in_plane.normalize() } else { down };
-            let r_c = dir * radius;
+            let r_c = rim_offset(&axis, radius);
             c.point = centre + r_c;
             let rx: Matrix3<f64> = skew(&r_c);
             let jl = c.wheel.jacobian.fixed_rows::<3>(0);
