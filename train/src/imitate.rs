@@ -788,9 +788,9 @@ impl Expert {
         match settings.wheel_labels {
             WheelLabels::Torque => Ok(expert),
             WheelLabels::Stance => {
-                let mut expert = expert.with_wheel_stance(robot, contract, settings.wheel_stance_gain, settings.wheel_stance_max_speed_mps)?;
-                expert.wheel_stance = expert.wheel_stance.map(|w| w.with_turn(settings.wheel_stance_yaw_gain, settings.wheel_stance_max_yaw_rate_rad_s, settings.wheel_stance_turn_first_rad));
-                Ok(expert)
+                let labels = WheelStanceLabels::new(robot, contract, settings.wheel_stance_gain, settings.wheel_stance_max_speed_mps)?;
+                let turn = (settings.wheel_stance_yaw_gain, settings.wheel_stance_max_yaw_rate_rad_s, settings.wheel_stance_turn_first_rad);
+                Ok(Self { wheel_stance: Some(labels.with_turn(turn.0, turn.1, turn.2)), ..expert })
             }
             WheelLabels::Reference => expert.with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s),
         }

@@ -576,8 +576,7 @@ fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_expe
             let lin = twist.fixed_rows::<3>(0).into_owned();
             let ang = twist.fixed_rows::<3>(3).into_owned();
             let axle = data.o_m_f[frame].rotation * joint.axis;
-            let down = -nalgebra::Vector3::z();
-            let r_c = (down - axle * axle.dot(&down)).normalize() * r;
+            let r_c = wqm_wbc::kinematics::rim_offset(&axle, r);
             let rolling = axle.cross(&r_c).normalize();
             let contact = lin + ang.cross(&r_c);
             worst = worst.max(contact.dot(&rolling).abs());
