@@ -3,7 +3,10 @@
 //! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
 //! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`,
 //! `ARM_CLIP=m,rad`: the arm's labels from differential IK; `WHEELS=stance` or `reference`,
-//! `WHEEL_GAIN`, `WHEEL_SPEED`: the wheels' kinematic labels; `HEIGHT_MAX`: the highest target, m).
+//! `WHEEL_GAIN`, `WHEEL_SPEED`: the wheels' kinematic labels; `SKID_LABELS=1`: the sliding wheels'
+//! labels from the expert's skid-steering speed references; `HEIGHT_MAX`: the highest target, m;
+//! `WHEEL_BIAS`, `LEG_BIAS`: the standard deviation of a per-episode action offset of the wheels,
+//! and of the legs and arm, in action units).
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -68,6 +71,29 @@ fn main() -> anyhow::Result<()> {
         Ok(other) => anyhow::bail!("WHEELS={other}: expected stance or reference"),
         Err(_) => {}
     }
+    // SKID_LABELS=1: while the expert skid-steers, the sliding wheels' labels from its wheel
+    // speed references (`imitation.wheel_skid_labels`).
+    if std::env::var("SKID_LABELS").is_ok_and(|s| s == "1") {
+        expert = expert.with_skid_wheel_labels(&robot, &contract)?;
+    }
+    // WHEEL_BIAS, LEG_BIAS: the standard deviation of a per-episode offset added to every
+    // wheel's (leg's and arm's) action and held through the episode, in action units: the
+    // expert's tolerance of a fitted policy's systematic error.
+    let bias_sd = |name: &str| std::env::var(name).ok().map_or(Ok(0.0), |s| s.parse::<f64>());
+    let (wheel_sd, leg_sd) = (bias_sd("WHEEL_BIAS")?, bias_sd("LEG_BIAS")?);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(11);
+    let draw = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
+        use rand::Rng;
+        (0..contract.joint_map.len())
+            .map(|k| {
+                // Box-Muller: a standard normal from two uniforms.
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+                let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                (z * if contract.is_wheel[k] { wheel_sd } else { leg_sd }) as f32
+            })
+            .collect()
+    };
+    let mut bias = draw(&mut rng);
     expert.reset(&env);
     let period = dec as f64 * 0.002;
     let mut a = vec![0.0f32; contract.joint_map.len()];
@@ -77,6 +103,9 @@ fn main() -> anyhow::Result<()> {
     while done < episodes {
         let target = env.target();
         let ok = expert.label(&env, &contract, period, &mut a);
+        for (x, b) in a.iter_mut().zip(&bias) {
+            *x += b;
+        }
         let out = env.step(&a).map_err(anyhow::Error::msg)?;
         if !ok {
             eprint!("!");
@@ -87,6 +116,7 @@ fn main() -> anyhow::Result<()> {
             successes += usize::from(e.success);
             println!("episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2})", e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z);
             expert.reset(&env);
+            bias = draw(&mut rng);
         }
     }
     println!("decimation {dec}: {fails}/{episodes} failed, {successes}/{episodes} at the target");

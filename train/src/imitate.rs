@@ -189,6 +189,12 @@ pub struct ImitationSettings {
     /// target is, or from the expert's trunk reference) in the measured speed's place, so a
     /// fitted error stays a bounded speed error.
     pub wheel_labels: WheelLabels,
+    /// While the expert skid-steers (`WbcStatus::skidding`), each sliding wheel's label takes
+    /// the expert's own speed reference of that wheel (`wqm_wbc::skid::Skid::wheel_speed_ref`,
+    /// its wheel-spin task) in the measured speed's place, the torque over `Kd` kept:
+    /// `(w_ref + tau/Kd)/s` (default false: the torque labels, `(qdot + tau/Kd)/s`). Applies with
+    /// every `wheel_labels`, which leave a sliding wheel's label alone.
+    pub wheel_skid_labels: bool,
     /// With `wheel_labels = "stance"`: the gain from the trunk's distance to its stance along the
     /// heading to its speed, 1/s (default 1).
     pub wheel_stance_gain: f64,
@@ -240,6 +246,7 @@ impl Default for ImitationSettings {
             arm_ik_gain: 1.0,
             arm_ik_max_error: None,
             wheel_labels: WheelLabels::Torque,
+            wheel_skid_labels: false,
             wheel_stance_gain: 1.0,
             wheel_stance_max_speed_mps: 0.5,
             wheel_stance_yaw_gain: 0.0,
@@ -442,6 +449,9 @@ pub struct Expert {
     wheel_stance: Option<WheelStanceLabels>,
     /// The wheels' labels follow the expert's trunk reference (`wheel_labels = "reference"`).
     wheel_reference: bool,
+    /// With `wheel_skid_labels`: per wheel (the robot's wheel order), the contract's action
+    /// index and the joint's velocity index.
+    skid_wheels: Option<Vec<(usize, usize)>>,
 }
 
 /// The arm's labels from a step of differential inverse kinematics (`arm_labels = "ik"`).
@@ -755,7 +765,7 @@ impl Expert {
             ExpertKind::Hqp => Mode::Hierarchical,
         };
         let wbc = WbcController::new(robot, mode, settings)?;
-        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false })
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false, skid_wheels: None })
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
@@ -785,6 +795,7 @@ impl Expert {
             ArmLabels::Torque => self,
             ArmLabels::Ik => self.with_arm_ik(robot, contract, settings.arm_ik_gain, settings.arm_ik_max_error)?,
         };
+        let expert = if settings.wheel_skid_labels { expert.with_skid_wheel_labels(robot, contract)? } else { expert };
         match settings.wheel_labels {
             WheelLabels::Torque => Ok(expert),
             WheelLabels::Stance => {
@@ -794,6 +805,29 @@ impl Expert {
             }
             WheelLabels::Reference => expert.with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s),
         }
+    }
+
+    /// The same expert with the sliding wheels' labels from its skid-steering speed references
+    /// while it skid-steers (`wheel_skid_labels = true`, see [`ImitationSettings::wheel_skid_labels`]).
+    pub fn with_skid_wheel_labels(mut self, robot: &Robot, contract: &Contract) -> Result<Self> {
+        let model = &robot.model;
+        let wheels = robot
+            .ids
+            .wheel
+            .iter()
+            .map(|&j| {
+                let joint = &model.joints()[j];
+                let k = contract.joint_map.iter().position(|&c| c == j);
+                k.map(|k| (k, joint.idx_v)).ok_or_else(|| anyhow::anyhow!("wheel joint {} is not in the policy's contract", joint.name))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.skid_wheels = Some(wheels);
+        Ok(self)
+    }
+
+    /// The expert's skid-steering state of the last [`Expert::label`] call.
+    pub fn skid(&self) -> &wqm_wbc::skid::Skid {
+        self.wbc.skid()
     }
 
     /// The expert's status of the last [`Expert::label`] call.
@@ -816,7 +850,7 @@ impl Expert {
     /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
     /// whether the expert solved (a fallback still gives a label: its fallback torques).
     pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
-        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference } = self;
+        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference, skid_wheels } = self;
         env.with_measurement(|m, command| {
             let status = wbc.control(m, command, tau);
             let model = &env.robot().model;
@@ -840,9 +874,21 @@ impl Expert {
             let target = &command.world_from_target;
             let arm = arm_ik.as_mut().is_none_or(|ik| ik.blend(env.robot(), contract, m.q, target, d, out));
             // While the expert skid-steers, its wheels slide: their speeds are not the trunk's
-            // rolling speeds, so the torque labels stay.
+            // rolling speeds, so the kinematic labels do not apply; with the skid labels a
+            // sliding wheel's measured speed is replaced by the expert's speed reference.
             let wheels = match wheel_stance.as_mut() {
-                _ if wbc.status().skidding => true,
+                _ if wbc.status().skidding => {
+                    let skid = wbc.skid();
+                    for (i, &(k, iv)) in skid_wheels.iter().flatten().enumerate() {
+                        if skid.slides.get(i).copied().unwrap_or(false) {
+                            let blended = f64::from(out[k]) + (skid.wheel_speed_ref[i] - m.v[iv]) / contract.scale[k];
+                            if blended.is_finite() {
+                                out[k] = blended.clamp(-clip, clip) as f32;
+                            }
+                        }
+                    }
+                    true
+                }
                 Some(ws) if *wheel_reference => ws.blend_reference(env.robot(), contract, m, &wbc.status().trunk_reference, &wbc.settings().drive, out),
                 Some(ws) => ws.blend(env.robot(), contract, m, target, d, out),
                 None => true,

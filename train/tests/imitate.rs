@@ -716,3 +716,61 @@ fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_expe
     assert!(stance_row.samples > 0 && stance_row.train_loss.is_finite(), "{stance_row:?}");
     assert!((stance_row.train_loss - torque_row.train_loss).abs() > 1e-3 * torque_row.train_loss, "{} vs {}", stance_row.train_loss, torque_row.train_loss);
 }
+
+#[test]
+fn the_skid_wheel_labels_take_the_experts_wheel_speed_references_while_it_slides() {
+    let robot = Robot::wqm().unwrap();
+    let (contract, env, _) = common::moving_env(&robot);
+    let model = &robot.model;
+    let n = contract.joint_map.len();
+    let label_with = |skid_labels: bool, wbc: wqm_wbc::WbcSettings| {
+        let s = ImitationSettings { wheel_skid_labels: skid_labels, ..ImitationSettings::default() };
+        let mut expert = Expert::new(&robot, wqm_train::imitate::ExpertKind::Wqp, wbc, false).unwrap().with_labels(&robot, &contract, &s).unwrap();
+        expert.reset(&env);
+        let mut label = vec![0.0f32; n];
+        assert!(expert.label(&env, &contract, 0.02, &mut label));
+        (label, expert.skid().clone(), expert.torques().to_vec())
+    };
+    // The WBC's defaults skid-steer toward this state's target: every wheel in contact slides.
+    let (with, skid, tau) = label_with(true, wqm_wbc::WbcSettings::default());
+    let (plain, plain_skid, plain_tau) = label_with(false, wqm_wbc::WbcSettings::default());
+    assert!(skid.sliding && skid.slides.iter().all(|&s| s), "{skid:?}");
+    assert_eq!((&plain_skid, &plain_tau), (&skid, &tau), "the flag changes the labels, not the expert");
+    // The runner's own PD on each label, at the measured state: the torque labels give the
+    // expert's torques; the skid labels add the wheel PD's pull from the measured speed to the
+    // expert's speed reference, `tau + Kd (w_ref - qdot)` (within the torque limit), and leave
+    // the legs and the arm alone.
+    let pd = |label: &[f32]| {
+        let mut io = wqm_policy::PolicyIo::new(&robot, contract.clone());
+        io.apply_action(label).unwrap();
+        let mut out = vec![0.0; n];
+        env.with_measurement(|m: &Measurement<'_>, _| io.torques(m, false, None, &mut out));
+        out
+    };
+    let (tau_with, tau_plain) = (pd(&with), pd(&plain));
+    let qdot = env.with_measurement(|m, _| m.v.clone());
+    let mut pulled = 0;
+    for (k, &j) in contract.joint_map.iter().enumerate() {
+        let tol = 1e-3 * (1.0 + tau[j].abs());
+        assert!((tau_plain[j] - tau[j]).abs() < tol, "{}: torque label {} vs expert {}", model.joints()[j].name, tau_plain[j], tau[j]);
+        let Some(i) = robot.ids.wheel.iter().position(|&w| w == j) else {
+            assert_eq!(with[k], plain[k], "{}: not a wheel", model.joints()[j].name);
+            continue;
+        };
+        let pull = contract.config.kd[k] * (skid.wheel_speed_ref[i] - qdot[model.joints()[j].idx_v]);
+        let limit = contract.torque_limits[k];
+        let expected = (tau[j] + pull).clamp(-limit, limit);
+        assert!((tau_with[j] - expected).abs() < 1e-3 * (1.0 + expected.abs()), "wheel {i}: PD {} vs expected {expected} (ref {} rad/s)", tau_with[j], skid.wheel_speed_ref[i]);
+        pulled += usize::from(pull.abs() > 0.1);
+    }
+    assert!(pulled > 0, "a wheel's speed is off its reference in this state: {:?}", skid.wheel_speed_ref);
+    // A rolling expert (skid steering off) never slides: the flag leaves its labels alone.
+    let mut rolling = wqm_wbc::WbcSettings::default();
+    rolling.skid.enabled = false;
+    let (with, skid, _) = label_with(true, rolling.clone());
+    assert!(!skid.sliding);
+    assert_eq!(with, label_with(false, rolling).0);
+    // Read from the training TOML by name; off by default.
+    let parsed: ImitationSettings = toml::from_str("wheel_skid_labels = true").unwrap();
+    assert!(parsed.wheel_skid_labels && !ImitationSettings::default().wheel_skid_labels);
+}

@@ -1,0 +1,61 @@
+#!/usr/bin/env python3
+"""Trials of one `wqm compare` run grouped by the target's bearing off the trunk's first heading.
+
+Usage: python3 tools/bearing_breakdown.py RUN_DIR [RUN_DIR ...]
+
+Each RUN_DIR is the `--out` of `wqm compare` without `--no-steps` (it reads `trials.csv` and
+`steps.csv`). Per controller and bearing bin (0-45, 45-90, 90-135, 135-180 degrees, measured
+from the trunk's heading at the first logged step to the target's ground position, as seen from
+the trunk), it prints the trials, how many survived (no failure), how many reached the target
+(`reached`), and the survivors' mean final EE position and orientation errors. Needs pandas.
+"""
+import math
+import sys
+
+import pandas as pd
+
+BINS = [(0, 45), (45, 90), (90, 135), (135, 180.001)]
+
+
+def yaw_of(qx, qy, qz, qw):
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def breakdown(run_dir):
+    trials = pd.read_csv(f"{run_dir}/trials.csv")
+    steps = pd.read_csv(f"{run_dir}/steps.csv")
+    first = steps.sort_values("t_s").groupby(["controller", "trial"]).head(1).set_index(["controller", "trial"])
+    rows = []
+    for _, t in trials.iterrows():
+        s = first.loc[(t["controller"], t["trial"])]
+        yaw = yaw_of(s["base_qx"], s["base_qy"], s["base_qz"], s["base_qw"])
+        dx, dy = s["target_x_m"] - s["base_x_m"], s["target_y_m"] - s["base_y_m"]
+        bearing = abs(math.degrees(math.atan2(dy, dx) - yaw))
+        bearing = 360.0 - bearing % 360.0 if bearing % 360.0 > 180.0 else bearing % 360.0
+        rows.append({
+            "controller": t["controller"],
+            "bearing_deg": bearing,
+            "distance_m": math.hypot(dx, dy),
+            "survived": pd.isna(t["failure_reason"]) or t["failure_reason"] == "",
+            "reached": bool(t["reached"]),
+            "d_p": t["ee_pos_err_m"],
+            "d_theta": t["ee_rot_err_rad"],
+        })
+    df = pd.DataFrame(rows)
+    print(f"## {run_dir}")
+    print("| controller | bearing deg | trials | survived | reached | survivors' d_p m | d_theta rad |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for c, g in df.groupby("controller", sort=False):
+        for lo, hi in BINS:
+            b = g[(g.bearing_deg >= lo) & (g.bearing_deg < hi)]
+            alive = b[b.survived]
+            d_p = f"{alive.d_p.mean():.3f}" if len(alive) else "-"
+            d_t = f"{alive.d_theta.mean():.3f}" if len(alive) else "-"
+            print(f"| {c} | {lo}-{min(hi, 180):.0f} | {len(b)} | {len(alive)} | {int(b.reached.sum())} | {d_p} | {d_t} |")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    for d in sys.argv[1:]:
+        breakdown(d)
