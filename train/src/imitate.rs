@@ -440,6 +440,19 @@ pub fn imitation_csv(rows: &[ImitationRow], timing: bool) -> String {
     s
 }
 
+/// Per wheel of `robot` (its wheel order): the model joint and its action index in `contract`.
+fn wheel_actions(robot: &Robot, contract: &Contract) -> Result<Vec<(usize, usize)>> {
+    robot
+        .ids
+        .wheel
+        .iter()
+        .map(|&j| {
+            let k = contract.joint_map.iter().position(|&c| c == j);
+            k.map(|k| (j, k)).ok_or_else(|| anyhow::anyhow!("wheel joint {} is not in the policy's contract", robot.model.joints()[j].name))
+        })
+        .collect()
+}
+
 /// The expert of one environment.
 pub struct Expert {
     wbc: WbcController,
@@ -610,16 +623,13 @@ impl WheelStanceLabels {
     /// The labeller for `robot`'s wheels under `contract`.
     pub fn new(robot: &Robot, contract: &Contract, gain: f64, max_speed_mps: f64) -> Result<Self> {
         let model = &robot.model;
-        let wheels = robot
-            .ids
-            .wheel
-            .iter()
-            .map(|&j| {
+        let wheels = wheel_actions(robot, contract)?
+            .into_iter()
+            .map(|(j, k)| {
                 let joint = &model.joints()[j];
-                let k = contract.joint_map.iter().position(|&c| c == j);
-                k.map(|k| (joint.body, joint.axis, k, joint.idx_v)).ok_or_else(|| anyhow::anyhow!("wheel joint {} is not in the policy's contract", joint.name))
+                (joint.body, joint.axis, k, joint.idx_v)
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect();
         let mut data = wqm_models::Data::new(model);
         let stand = robot.pose_q("stand")?;
         wqm_models::forward_kinematics(model, &mut data, &stand)?;
@@ -810,17 +820,7 @@ impl Expert {
     /// The same expert with the sliding wheels' labels from its skid-steering speed references
     /// while it skid-steers (`wheel_skid_labels = true`, see [`ImitationSettings::wheel_skid_labels`]).
     pub fn with_skid_wheel_labels(mut self, robot: &Robot, contract: &Contract) -> Result<Self> {
-        let model = &robot.model;
-        let wheels = robot
-            .ids
-            .wheel
-            .iter()
-            .map(|&j| {
-                let joint = &model.joints()[j];
-                let k = contract.joint_map.iter().position(|&c| c == j);
-                k.map(|k| (k, joint.idx_v)).ok_or_else(|| anyhow::anyhow!("wheel joint {} is not in the policy's contract", joint.name))
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let wheels = wheel_actions(robot, contract)?.into_iter().map(|(j, k)| (k, robot.model.joints()[j].idx_v)).collect();
         self.skid_wheels = Some(wheels);
         Ok(self)
     }
