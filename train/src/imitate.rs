@@ -168,6 +168,11 @@ pub struct ImitationSettings {
     /// skid-steered turn, where the wheels slide against each other, that error is a yaw moment
     /// and a sideways force on the legs.
     pub wheel_loss_factor: f64,
+    /// Copies of each state in which the expert skid-steers (`WbcStatus::skidding`) added to
+    /// the data set (default 1: every state once). Sliding turns are a small share of the
+    /// states, and the policies cloned so far fall in them; more copies weigh them more in
+    /// every minibatch. The fresh-state loss counts each state once.
+    pub skid_sample_copies: usize,
     /// How the arm's labels are formed (`torque`, the default, or `ik`). With torque labels an
     /// EE error moves the light arm's targets by a few hundredths of a radian, the order of the
     /// fit's error, so the policy settles off the target; with `ik` it moves them by the joint
@@ -242,6 +247,7 @@ impl Default for ImitationSettings {
             loss: ImitationLoss::Torque,
             arm_loss_factor: 1.0,
             wheel_loss_factor: 1.0,
+            skid_sample_copies: 1,
             arm_labels: ArmLabels::Torque,
             arm_ik_gain: 1.0,
             arm_ik_max_error: None,
@@ -279,6 +285,9 @@ impl ImitationSettings {
         }
         if !(self.arm_loss_factor > 0.0 && self.arm_loss_factor.is_finite()) {
             return Err(format!("imitation.arm_loss_factor = {}: expected a positive factor", self.arm_loss_factor));
+        }
+        if self.skid_sample_copies == 0 {
+            return Err("imitation.skid_sample_copies = 0: expected 1 or more copies of a sliding state".into());
         }
         if !(self.wheel_loss_factor > 0.0 && self.wheel_loss_factor.is_finite()) {
             return Err(format!("imitation.wheel_loss_factor = {}: expected a positive factor", self.wheel_loss_factor));
@@ -918,9 +927,9 @@ pub fn torque_weights(contract: &Contract) -> Vec<f32> {
         .collect()
 }
 
-/// One environment's step of a round: the expert's label, whether it solved, the episode that
-/// ended (if one did).
-type Labelled = (Vec<f32>, bool, Option<crate::env::EpisodeInfo>);
+/// One environment's step of a round: the expert's label, whether it solved, whether it
+/// skid-steered, the episode that ended (if one did).
+type Labelled = (Vec<f32>, bool, bool, Option<crate::env::EpisodeInfo>);
 
 /// The aggregated data set: raw observations and the network's targets (the labels, less the
 /// hold action with a residual head).
@@ -1026,6 +1035,8 @@ impl Imitation {
         let t0 = Instant::now();
         let (mut new_obs, mut new_labels) = (Vec::with_capacity(n * s.steps_per_env * od), Vec::with_capacity(n * s.steps_per_env * ad));
         let (mut policy_eps, mut expert_eps) = (Vec::new(), Vec::new());
+        // The new states in which the expert skid-steered (indices into `new_obs`).
+        let mut skid_states = Vec::new();
         for _ in 0..s.steps_per_env {
             let obs_raw: Vec<f32> = trainer.envs().envs().iter().flat_map(|e| e.observation().iter().copied()).collect();
             let normed = trainer.normalize_obs(&obs_raw, true);
@@ -1043,6 +1054,7 @@ impl Imitation {
                 .map(|(i, (env, expert))| {
                     let mut label = vec![0.0f32; ad];
                     let solved = expert.label(env, &contract, period, &mut label);
+                    let skidding = expert.status().skidding;
                     let mut action = if expert_acts[i] { label.clone() } else { mu[i * ad..(i + 1) * ad].to_vec() };
                     if let Some(z) = noise.get(i * ad..(i + 1) * ad) {
                         action.iter_mut().zip(z).for_each(|(a, z)| *a += z);
@@ -1054,16 +1066,19 @@ impl Imitation {
                     if out.episode.is_some() {
                         expert.reset(env);
                     }
-                    Ok((label, solved, out.episode))
+                    Ok((label, solved, skidding, out.episode))
                 })
                 .collect();
             for (i, r) in results.into_iter().enumerate() {
-                let (label, solved, episode) = r?;
+                let (label, solved, skidding, episode) = r?;
                 if solved || !s.solved_labels_only {
                     new_obs.extend_from_slice(&obs_raw[i * od..(i + 1) * od]);
                     // With a residual head the network's target is the label less the hold.
                     let held = hold.get(i * ad..(i + 1) * ad).unwrap_or(&[]);
                     new_labels.extend(label.iter().enumerate().map(|(k, &l)| l - held.get(k).copied().unwrap_or(0.0)));
+                    if skidding {
+                        skid_states.push(new_obs.len() / od - 1);
+                    }
                 }
                 if let Some(e) = episode {
                     if self.expert_acts[i] { expert_eps.push(e) } else { policy_eps.push(e) }
@@ -1084,6 +1099,13 @@ impl Imitation {
         // between runs.
         let fresh_loss = weighted_sq_error(&fresh_mu, &new_labels, &loss_weights(&contract, s.loss))
             / new_labels.len().max(1) as f64;
+        // Extra copies of the sliding states (`skid_sample_copies`), after the states themselves.
+        for _ in 1..s.skid_sample_copies {
+            for &j in &skid_states {
+                new_obs.extend_from_within(j * od..(j + 1) * od);
+                new_labels.extend_from_within(j * ad..(j + 1) * ad);
+            }
+        }
         self.data.push(&new_obs, &new_labels, od, ad, s.max_samples);
         let m = self.data.len(od);
         let mut train_loss = 0.0;

@@ -774,3 +774,30 @@ fn the_skid_wheel_labels_take_the_experts_wheel_speed_references_while_it_slides
     let parsed: ImitationSettings = toml::from_str("wheel_skid_labels = true").unwrap();
     assert!(parsed.wheel_skid_labels && !ImitationSettings::default().wheel_skid_labels);
 }
+
+#[test]
+fn the_sliding_states_enter_the_data_set_as_many_times_as_asked() {
+    let robot = Robot::wqm().unwrap();
+    // One round of 4 environments x 15 steps; the expert (the WBC's defaults) skid-steers toward
+    // some of the targets.
+    let samples = |copies: usize, skid: bool| {
+        let mut s = small(0);
+        s.imitation.skid_sample_copies = copies;
+        s.imitation.expert_wbc.skid.enabled = skid;
+        let (mut t, mut im) = start(&robot, &s);
+        let row = im.round(&mut t).unwrap();
+        assert_eq!(row.samples, im.samples());
+        row.samples
+    };
+    let (once, thrice) = (samples(1, true), samples(3, true));
+    assert!(once <= 60, "{once}");
+    let sliding = (thrice - once) / 2;
+    assert!(sliding > 0 && thrice == once + 2 * sliding, "once {once}, three copies {thrice}");
+    assert!(sliding < once, "only the sliding states are copied: {sliding} of {once}");
+    // A rolling expert never slides: the setting adds nothing.
+    assert_eq!(samples(3, false), samples(1, false));
+    let bad = ImitationSettings { skid_sample_copies: 0, ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("skid_sample_copies"));
+    let parsed: ImitationSettings = toml::from_str("skid_sample_copies = 4").unwrap();
+    assert_eq!((parsed.skid_sample_copies, ImitationSettings::default().skid_sample_copies), (4, 1));
+}
