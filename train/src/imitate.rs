@@ -169,9 +169,9 @@ pub struct ImitationSettings {
     /// and a sideways force on the legs.
     pub wheel_loss_factor: f64,
     /// Copies of each state in which the expert skid-steers (`WbcStatus::skidding`) added to
-    /// the data set (default 1: every state once). Sliding turns are a small share of the
-    /// states, and the policies cloned so far fall in them; more copies weigh them more in
-    /// every minibatch. The fresh-state loss counts each state once.
+    /// the data set (default 1: every state once). The policies cloned so far fall in the
+    /// sliding turns; more copies weigh those states more in every minibatch. The fresh-state
+    /// loss counts each state once.
     pub skid_sample_copies: usize,
     /// How the arm's labels are formed (`torque`, the default, or `ik`). With torque labels an
     /// EE error moves the light arm's targets by a few hundredths of a radian, the order of the
