@@ -105,6 +105,15 @@ pub struct EnvSettings {
     /// multiplies every term by the policy period, 0.02 s, which keeps returns and value losses
     /// small at the same relative weights).
     pub reward_scale: f64,
+    /// Clip every step's reward (after `reward_scale`) at zero (legged_gym's
+    /// `only_positive_rewards`; default false). The RFM's cumulative penalty reaches its clip
+    /// (20 per step) a few seconds into an episode that is not at the target, far above the
+    /// alive bonus (2), and a failure ends the episode with nothing after it: unclipped, falling
+    /// early is worth more than surviving away from the target, and PPO learns to fall.
+    pub only_positive_rewards: bool,
+    /// Added to the reward of a step that ends its episode by a failure, after the clip
+    /// (legged_gym's `termination` term; default 0). Must be finite and not positive.
+    pub termination_penalty: f64,
 }
 
 impl Default for EnvSettings {
@@ -130,6 +139,8 @@ impl Default for EnvSettings {
             arm_pose_offset_rad: vec![0.4, -0.3, 0.3, 0.3, -0.3, 0.4],
             rfm: RfmSettings::default(),
             reward_scale: 1.0,
+            only_positive_rewards: false,
+            termination_penalty: 0.0,
         }
     }
 }
@@ -177,6 +188,9 @@ impl EnvSettings {
         }
         if !(self.reward_scale > 0.0 && self.reward_scale.is_finite()) {
             return Err(format!("reward_scale = {}: expected a positive factor", self.reward_scale));
+        }
+        if !(self.termination_penalty <= 0.0 && self.termination_penalty.is_finite()) {
+            return Err(format!("termination_penalty = {}: expected a finite value <= 0 (it is added on a failure)", self.termination_penalty));
         }
         if !(self.target_rotation_rad >= 0.0 && self.target_rotation_rad.is_finite()) {
             return Err(format!("target_rotation_rad = {}: expected a finite angle >= 0", self.target_rotation_rad));
@@ -607,11 +621,19 @@ impl Env {
             }
         };
         let reward = reward * self.settings.reward_scale;
+        let terminal = failure.is_some() || !reward.is_finite();
+        let reward = if !reward.is_finite() {
+            0.0
+        } else if self.settings.only_positive_rewards {
+            reward.max(0.0)
+        } else {
+            reward
+        };
+        let reward = if failure.is_some() { reward + self.settings.termination_penalty } else { reward };
         self.info.ret += reward;
         self.info.length = self.steps;
-        let terminal = failure.is_some() || !reward.is_finite();
         let timeout = !terminal && self.steps >= self.max_steps;
-        let mut out = StepOutcome { reward: if reward.is_finite() { reward } else { 0.0 }, terminal, timeout, episode: None };
+        let mut out = StepOutcome { reward, terminal, timeout, episode: None };
         if terminal || timeout {
             let mut info = std::mem::take(&mut self.info);
             info.failed = terminal;

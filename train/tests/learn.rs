@@ -232,6 +232,51 @@ fn reward_scale_scales_every_reward_and_bad_settings_are_named() {
     }
 }
 
+/// `only_positive_rewards` clips each step's reward at zero and `termination_penalty` is added
+/// on the step that fails, after the clip; the trajectory is the same (the reward does not act).
+#[test]
+fn positive_rewards_and_the_termination_penalty_shape_the_same_falling_episode() {
+    let robot = Robot::wqm().unwrap();
+    let contract = || wqm_train::actor_contract(&robot).unwrap();
+    // The stand held for 2 s (the cumulative penalty grows: the target is not reached), then
+    // every joint's target thrown far off: the robot falls.
+    let action = |step: usize| if step < 100 { [0.0f32; 22] } else { [8.0f32; 22] };
+    let run = |only_positive: bool, penalty: f64| {
+        let settings = EnvSettings { episode_s: 6.0, only_positive_rewards: only_positive, termination_penalty: penalty, ..EnvSettings::nominal(Task::Reach) };
+        let mut env = Env::new(&robot, contract(), settings, 3).unwrap();
+        let mut steps = Vec::new();
+        loop {
+            let o = env.step(&action(steps.len())).unwrap();
+            steps.push((o.reward, o.terminal));
+            if let Some(e) = o.episode {
+                return (steps, e);
+            }
+        }
+    };
+    let (plain, plain_episode) = run(false, 0.0);
+    assert!(plain_episode.failed, "the test's action must make the robot fall: {plain_episode:?}");
+    assert!(plain.iter().any(|(r, _)| *r < 0.0), "some raw rewards are negative: {plain:?}");
+    let (clipped, clipped_episode) = run(true, -50.0);
+    assert_eq!(clipped.len(), plain.len(), "the same episode");
+    for (k, ((r, terminal), (c, t))) in plain.iter().zip(&clipped).enumerate() {
+        assert_eq!(terminal, t, "step {k}");
+        let expected = r.max(0.0) + if *terminal { -50.0 } else { 0.0 };
+        assert!((c - expected).abs() < 1e-12, "step {k}: raw {r}, shaped {c}, expected {expected}");
+    }
+    let sum: f64 = clipped.iter().map(|(r, _)| r).sum();
+    assert!((clipped_episode.ret - sum).abs() < 1e-9, "the episode's return is the shaped one");
+    // A time-out is not a failure: no penalty on the last step of a survived episode.
+    let settings = EnvSettings { episode_s: 0.1, termination_penalty: -50.0, ..EnvSettings::nominal(Task::Reach) };
+    let mut env = Env::new(&robot, contract(), settings, 3).unwrap();
+    let e = run_episode(&mut env, &[0.0f32; 22]);
+    assert!(!e.failed && e.ret > -50.0, "{e:?}");
+    for (penalty, needle) in [(1.0, "termination_penalty = 1"), (f64::NEG_INFINITY, "termination_penalty = -inf")] {
+        let settings = EnvSettings { termination_penalty: penalty, ..EnvSettings::default() };
+        let err = Env::new(&robot, contract(), settings, 1).unwrap_err();
+        assert!(err.contains(needle), "{err}");
+    }
+}
+
 /// The terrain curriculum: an episode that ends at the target promotes the environment to the
 /// next level (a rough height field), and the level is capped at the top.
 #[test]
