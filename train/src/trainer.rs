@@ -71,6 +71,12 @@ pub struct TrainSettings {
     pub critic_warmup: usize,
     /// Adam's learning rate during the critic warm-up (default 1e-3, rsl_rl's PPO rate).
     pub critic_warmup_lr: f64,
+    /// Keep the actor's observation normaliser as it is through PPO (default false: its
+    /// running statistics follow the rollouts, rsl_rl's rule). It is always kept during the
+    /// critic warm-up, where the actor is frozen. After an imitation warm start the cloned
+    /// actor was fitted on the statistics it starts with; moving them changes its actions
+    /// without an update.
+    pub freeze_obs_normalizer: bool,
     /// The environments.
     pub env: EnvSettings,
     /// PPO.
@@ -98,6 +104,7 @@ impl Default for TrainSettings {
             student_from: None,
             critic_warmup: 0,
             critic_warmup_lr: 1e-3,
+            freeze_obs_normalizer: false,
             env: EnvSettings::default(),
             ppo: PpoSettings::default(),
             network: NetworkSettings::default(),
@@ -555,7 +562,9 @@ impl Trainer {
             critic64.extend(privileged[i * PRIVILEGED_DIM..(i + 1) * PRIVILEGED_DIM].iter().map(|&x| x as f64));
         }
         if update {
-            self.obs_normalizer.update(&obs64);
+            if !(self.settings.freeze_obs_normalizer || self.iteration < self.settings.critic_warmup) {
+                self.obs_normalizer.update(&obs64);
+            }
             self.critic_normalizer.update(&critic64);
         }
         for x in obs64.chunks_mut(od) {

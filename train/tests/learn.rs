@@ -330,7 +330,7 @@ fn a_successful_episode_promotes_the_terrain_level() {
 fn a_critic_warm_up_trains_the_critic_alone_then_ppo_moves_the_actor() {
     let robot = Robot::wqm().unwrap();
     let mut t = Trainer::new(&robot, TrainSettings { critic_warmup: 2, iterations: 3, ..small(Task::Reach, 6) }).unwrap();
-    let (actor0, std0, critic0) = { let c = t.checkpoint(); (c.actor, c.log_std, c.critic) };
+    let (actor0, std0, critic0, obs_norm0, critic_norm0) = { let c = t.checkpoint(); (c.actor, c.log_std, c.critic, c.obs_normalizer, c.critic_normalizer) };
     let lr0 = t.learner.lr.lr;
     for _ in 0..2 {
         let row = t.iterate().unwrap();
@@ -338,12 +338,22 @@ fn a_critic_warm_up_trains_the_critic_alone_then_ppo_moves_the_actor() {
     }
     let c = t.checkpoint();
     assert_eq!(c.actor, actor0, "the actor is untouched during the warm-up");
+    assert_eq!(c.obs_normalizer, obs_norm0, "and so is its observation normaliser (exported with it)");
+    assert_ne!(c.critic_normalizer, critic_norm0, "the critic's normaliser follows the rollouts");
     assert_eq!(c.log_std, std0);
     assert_ne!(c.critic, critic0, "the critic learned");
     assert_eq!(t.learner.lr.lr, lr0, "the KL schedule is left alone while the actor is frozen");
     let row = t.iterate().unwrap();
     assert!(row.kl > 0.0, "{row:?}");
     assert_ne!(t.checkpoint().actor, actor0, "PPO moves the actor after the warm-up");
+    assert_ne!(t.checkpoint().obs_normalizer, c.obs_normalizer, "and the observation statistics move again");
+    // `freeze_obs_normalizer` keeps them through PPO too.
+    let mut t = Trainer::new(&robot, TrainSettings { freeze_obs_normalizer: true, iterations: 2, ..small(Task::Reach, 6) }).unwrap();
+    let (norm0, own_actor0) = { let c = t.checkpoint(); (c.obs_normalizer, c.actor) };
+    t.iterate().unwrap();
+    let c = t.checkpoint();
+    assert_eq!(c.obs_normalizer, norm0, "frozen");
+    assert_ne!(c.actor, own_actor0, "while PPO moves the actor");
     let e = Trainer::new(&robot, TrainSettings { critic_warmup_lr: 0.0, ..small(Task::Reach, 6) }).unwrap_err().to_string();
     assert!(e.contains("critic_warmup_lr"), "{e}");
 }
