@@ -295,7 +295,7 @@ impl Learner {
     /// A learner around `model`.
     pub fn new(model: ActorCritic<TrainBackend>, ppo: PpoSettings, dims: Dims) -> Self {
         let optim = AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(ppo.max_grad_norm as f32))).init();
-        let lr = AdaptiveLr { lr: ppo.learning_rate, desired_kl: ppo.desired_kl };
+        let lr = AdaptiveLr { lr: ppo.learning_rate, desired_kl: ppo.desired_kl, min: ppo.min_learning_rate };
         Self { model, optim, lr, ppo, device: Default::default(), dims, student: false, actor_frozen: false, critic_warmup_lr: 1e-3 }
     }
 

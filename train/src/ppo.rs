@@ -18,6 +18,10 @@ pub struct PpoSettings {
     pub desired_kl: f64,
     /// Initial learning rate (default 1e-3).
     pub learning_rate: f64,
+    /// Floor of the adaptive learning rate (default 1e-5, rsl_rl's). The KL of a given change
+    /// of the action mean grows as 1 / std^2: a fine-tune at a small action std needs a lower
+    /// floor to meet its KL target.
+    pub min_learning_rate: f64,
     /// Epochs over each rollout (default 5).
     pub epochs: usize,
     /// Minibatches per epoch (default 4).
@@ -40,6 +44,7 @@ impl Default for PpoSettings {
             lambda: 0.95,
             desired_kl: 0.01,
             learning_rate: 1e-3,
+            min_learning_rate: 1e-5,
             epochs: 5,
             minibatches: 4,
             value_loss_coef: 1.0,
@@ -143,13 +148,15 @@ pub struct AdaptiveLr {
     pub lr: f64,
     /// Target KL.
     pub desired_kl: f64,
+    /// Floor of the rate.
+    pub min: f64,
 }
 
 impl AdaptiveLr {
     /// Adapts to the KL measured on a minibatch; returns the new rate.
     pub fn update(&mut self, kl: f64) -> f64 {
         if kl > 2.0 * self.desired_kl {
-            self.lr = (self.lr / 1.5).max(1e-5);
+            self.lr = (self.lr / 1.5).max(self.min);
         } else if kl < 0.5 * self.desired_kl && kl > 0.0 {
             self.lr = (self.lr * 1.5).min(1e-2);
         }

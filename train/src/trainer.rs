@@ -409,6 +409,10 @@ impl Trainer {
         if !(settings.critic_warmup_lr > 0.0 && settings.critic_warmup_lr.is_finite()) {
             bail!("critic_warmup_lr = {}: expected a positive learning rate", settings.critic_warmup_lr);
         }
+        let p = &settings.ppo;
+        if !(p.min_learning_rate > 0.0 && p.min_learning_rate <= p.learning_rate && p.learning_rate.is_finite()) {
+            bail!("ppo.min_learning_rate = {}: expected a positive floor at most ppo.learning_rate ({})", p.min_learning_rate, p.learning_rate);
+        }
         if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty()
             || !settings.observation_remove.is_empty()
         {

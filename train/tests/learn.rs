@@ -356,4 +356,7 @@ fn a_critic_warm_up_trains_the_critic_alone_then_ppo_moves_the_actor() {
     assert_ne!(c.actor, own_actor0, "while PPO moves the actor");
     let e = Trainer::new(&robot, TrainSettings { critic_warmup_lr: 0.0, ..small(Task::Reach, 6) }).unwrap_err().to_string();
     assert!(e.contains("critic_warmup_lr"), "{e}");
+    let ppo = wqm_train::ppo::PpoSettings { learning_rate: 1e-4, min_learning_rate: 1e-3, ..Default::default() };
+    let e = Trainer::new(&robot, TrainSettings { ppo, ..small(Task::Reach, 6) }).unwrap_err().to_string();
+    assert!(e.contains("ppo.min_learning_rate = 0.001"), "{e}");
 }

@@ -61,14 +61,17 @@ fn losses_and_kl_match_hand_computed_values() {
 
 #[test]
 fn the_learning_rate_follows_the_kl_target() {
-    let mut lr = AdaptiveLr { lr: 1e-3, desired_kl: 0.01 };
+    let mut lr = AdaptiveLr { lr: 1e-3, desired_kl: 0.01, min: 1e-5 };
     assert!(close(lr.update(0.05), 1e-3 / 1.5));
     assert!(close(lr.update(0.01), 1e-3 / 1.5), "inside the band: unchanged");
     assert!(close(lr.update(0.001), 1e-3));
     assert_eq!(lr.update(0.0), 1e-3, "a zero KL (no update) leaves it");
-    let mut low = AdaptiveLr { lr: 1.2e-5, desired_kl: 0.01 };
+    let mut low = AdaptiveLr { lr: 1.2e-5, desired_kl: 0.01, min: 1e-5 };
     assert_eq!(low.update(1.0), 1e-5);
-    let mut high = AdaptiveLr { lr: 9e-3, desired_kl: 0.01 };
+    let mut lower = AdaptiveLr { lr: 1.2e-5, desired_kl: 0.01, min: 1e-7 };
+    assert!(close(lower.update(1.0), 1.2e-5 / 1.5), "a lower floor lets it fall further");
+    assert_eq!(AdaptiveLr { lr: 1.2e-7, ..lower }.update(1.0), 1e-7);
+    let mut high = AdaptiveLr { lr: 9e-3, desired_kl: 0.01, min: 1e-5 };
     assert_eq!(high.update(1e-4), 1e-2);
 }
 
