@@ -266,10 +266,14 @@ fn positive_rewards_and_the_termination_penalty_shape_the_same_falling_episode()
     let sum: f64 = clipped.iter().map(|(r, _)| r).sum();
     assert!((clipped_episode.ret - sum).abs() < 1e-9, "the episode's return is the shaped one");
     // A time-out is not a failure: no penalty on the last step of a survived episode.
-    let settings = EnvSettings { episode_s: 0.1, termination_penalty: -50.0, ..EnvSettings::nominal(Task::Reach) };
-    let mut env = Env::new(&robot, contract(), settings, 3).unwrap();
-    let e = run_episode(&mut env, &[0.0f32; 22]);
-    assert!(!e.failed && e.ret > -50.0, "{e:?}");
+    let timed_out = |penalty: f64| {
+        let settings = EnvSettings { episode_s: 0.1, termination_penalty: penalty, ..EnvSettings::nominal(Task::Reach) };
+        let mut env = Env::new(&robot, contract(), settings, 3).unwrap();
+        run_episode(&mut env, &[0.0f32; 22])
+    };
+    let (without, with) = (timed_out(0.0), timed_out(-50.0));
+    assert!(!with.failed && with.length == 5, "{with:?}");
+    assert_eq!(with.ret, without.ret, "the same return with and without the penalty");
     for (penalty, needle) in [(1.0, "termination_penalty = 1"), (f64::NEG_INFINITY, "termination_penalty = -inf")] {
         let settings = EnvSettings { termination_penalty: penalty, ..EnvSettings::default() };
         let err = Env::new(&robot, contract(), settings, 1).unwrap_err();
