@@ -290,6 +290,33 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
 }
 
 #[test]
+fn the_bundled_ppo_phases_parse_and_the_precision_phase_changes_only_what_it_names() {
+    let ppo: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/ppo.toml")).unwrap();
+    let precision: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/ppo_precision.toml")).unwrap();
+    for s in [&ppo, &precision] {
+        s.imitation.validate().unwrap();
+        s.env.rfm.validate().unwrap();
+        assert!(s.freeze_obs_normalizer && s.env.only_positive_rewards && s.env.termination_penalty == -1.0);
+    }
+    // The second phase: the seed's clip of the cumulative penalty, 50 critic-only iterations of 150.
+    assert_eq!((ppo.env.rfm.cumulative_clip, ppo.critic_warmup, ppo.iterations), (20.0, 50, 150));
+    // The third resumes where the second ends: 50 more critic-only iterations on its reward, then
+    // 150 PPO iterations.
+    assert_eq!(precision.critic_warmup, ppo.iterations + 50);
+    assert_eq!(precision.iterations, precision.critic_warmup + 150);
+    assert_eq!(precision.env.rfm.cumulative_clip, 3.0);
+    assert_eq!((precision.ppo.desired_kl, precision.ppo.min_learning_rate), (0.03, 1e-6));
+    // Everything else is the second phase's.
+    let mut same = precision.clone();
+    same.iterations = ppo.iterations;
+    same.critic_warmup = ppo.critic_warmup;
+    same.ppo.desired_kl = ppo.ppo.desired_kl;
+    same.ppo.min_learning_rate = ppo.ppo.min_learning_rate;
+    same.env.rfm.cumulative_clip = ppo.env.rfm.cumulative_clip;
+    assert_eq!(same, ppo);
+}
+
+#[test]
 fn the_learning_rate_falls_geometrically_once_beta_has_settled_and_is_checked() {
     let s = ImitationSettings { rounds: 6, beta_rounds: 2, learning_rate: 1e-3, learning_rate_final: Some(1e-5), ..ImitationSettings::default() };
     let lr: Vec<f64> = (0..6).map(|r| s.learning_rate_at(r)).collect();
