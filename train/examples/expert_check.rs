@@ -2,7 +2,7 @@
 //! `cargo run --release -p wqm-train --example expert_check -- [DECIMATION] [EPISODES] [lookahead 0/1] [nominal 0/1]`
 //! (environment: `KP_SCALE`, `KD_SCALE`, `REFERENCE=feedback`, `EXPERT=hqp`, `DIST_MAX`, `SPEED_MAX`,
 //! `WBC=FILE.toml`: the expert's WBC settings, the defaults where it is silent; `ARM=ik`, `ARM_GAIN`,
-//! `ARM_CLIP=m,rad`: the arm's labels from differential IK; `WHEELS=stance` or `reference`,
+//! `ARM_CLIP=m,rad`, `ARM_GAIN_ROT`: the arm's labels from differential IK; `WHEELS=stance` or `reference`,
 //! `WHEEL_GAIN`, `WHEEL_SPEED`: the wheels' kinematic labels; `SKID_LABELS=1`: the sliding wheels'
 //! labels from the expert's skid-steering speed references; `HEIGHT_MAX`: the highest target, m;
 //! `WHEEL_BIAS`, `LEG_BIAS`: the standard deviation of a per-episode action offset of the wheels,
@@ -59,7 +59,9 @@ fn main() -> anyhow::Result<()> {
             Some(_) => anyhow::bail!("ARM_CLIP: expected two numbers, m,rad"),
             None => None,
         };
-        expert = expert.with_arm_ik(&robot, &contract, scale("ARM_GAIN"), clip)?;
+        // ARM_GAIN_ROT: the rotation error's own gain (`imitation.arm_ik_gain_rot`).
+        let gain_rot = std::env::var("ARM_GAIN_ROT").ok().map(|s| s.parse::<f64>()).transpose()?;
+        expert = expert.with_arm_ik_gains(&robot, &contract, scale("ARM_GAIN"), gain_rot, clip)?;
     }
     // WHEELS=stance: the wheels' labels toward the target's stance (`imitation.wheel_labels =
     // "stance"`), WHEEL_GAIN its gain (1/s) and WHEEL_SPEED its largest speed (m/s, default 0.5);
@@ -100,8 +102,11 @@ fn main() -> anyhow::Result<()> {
     let mut done = 0;
     let mut fails = 0;
     let mut successes = 0;
+    // The EE error one step before each episode that was not a failure ended (m, rad).
+    let mut end_errors = Vec::new();
     while done < episodes {
         let target = env.target();
+        let (d_p, d_theta) = env.ee_error();
         let ok = expert.label(&env, &contract, period, &mut a);
         for (x, b) in a.iter_mut().zip(&bias) {
             *x += b;
@@ -114,11 +119,20 @@ fn main() -> anyhow::Result<()> {
             done += 1;
             fails += usize::from(e.failed);
             successes += usize::from(e.success);
-            println!("episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2})", e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z);
+            if !e.failed {
+                end_errors.push((d_p, d_theta));
+            }
+            println!(
+                "episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2}) end error {d_p:.3} m {d_theta:.3} rad",
+                e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z
+            );
             expert.reset(&env);
             bias = draw(&mut rng);
         }
     }
     println!("decimation {dec}: {fails}/{episodes} failed, {successes}/{episodes} at the target");
+    let n = end_errors.len().max(1) as f64;
+    let (p, r) = end_errors.iter().fold((0.0, 0.0), |(p, r), (a, b)| (p + a, r + b));
+    println!("mean end error of the {} episodes not failed: {:.3} m {:.3} rad", end_errors.len(), p / n, r / n);
     Ok(())
 }

@@ -183,6 +183,10 @@ pub struct ImitationSettings {
     /// (default 1). It is the loop gain at the target: a target error `delta` of the fit leaves
     /// an EE error of about `J delta / arm_ik_gain` at rest.
     pub arm_ik_gain: f64,
+    /// With `arm_labels = "ik"`: the fraction of the clipped EE rotation error one label
+    /// corrects, where it differs from the position's `arm_ik_gain` (default: unset, the same
+    /// gain). The static orientation error a fitted target error leaves scales as its inverse.
+    pub arm_ik_gain_rot: Option<f64>,
     /// With `arm_labels = "ik"`: the clips of the EE position and rotation errors before the
     /// step, m and rad (default: the expert's `ee.max_error_m` and `ee.max_error_rad`). The
     /// largest step one label asks for is `arm_ik_gain` times these.
@@ -250,6 +254,7 @@ impl Default for ImitationSettings {
             skid_sample_copies: 1,
             arm_labels: ArmLabels::Torque,
             arm_ik_gain: 1.0,
+            arm_ik_gain_rot: None,
             arm_ik_max_error: None,
             wheel_labels: WheelLabels::Torque,
             wheel_skid_labels: false,
@@ -294,6 +299,11 @@ impl ImitationSettings {
         }
         if !(self.arm_ik_gain > 0.0 && self.arm_ik_gain <= 2.0) {
             return Err(format!("imitation.arm_ik_gain = {}: expected a fraction of the EE error in (0, 2]", self.arm_ik_gain));
+        }
+        if let Some(k) = self.arm_ik_gain_rot {
+            if !(k > 0.0 && k <= 2.0) {
+                return Err(format!("imitation.arm_ik_gain_rot = {k}: expected a fraction of the EE rotation error in (0, 2]"));
+            }
         }
         if let Some([m, r]) = self.arm_ik_max_error {
             if !(m > 0.0 && r > 0.0 && m.is_finite() && r.is_finite()) {
@@ -483,7 +493,8 @@ pub struct Expert {
 /// (world-aligned, the trunk held) and `g` the arm's gravity torques at the measured state:
 ///
 /// ```text
-/// dq = J_a^T (J_a J_a^T + lambda^2 I)^-1 e          (damped least squares, lambda = 0.05)
+/// e' = (e_p, (k_r / k) e_r)                        (k_r = arm_ik_gain_rot, default k)
+/// dq = J_a^T (J_a J_a^T + lambda^2 I)^-1 e'         (damped least squares, lambda = 0.05)
 /// q* = q + k dq + g / Kp                            (k = arm_ik_gain)
 /// a  = (1 - D) (q* - q_default) / s + D a_torque
 /// ```
@@ -497,6 +508,8 @@ pub struct ArmIkLabels {
     data: wqm_models::Data,
     jac: nalgebra::Matrix6xX<f64>,
     gain: f64,
+    /// `k_r / k`: the rotation error's weight in the step relative to the position's (1: one gain).
+    rot_ratio: Option<f64>,
     max_error_m: f64,
     max_error_rad: f64,
     ee_frame: usize,
@@ -526,11 +539,19 @@ impl ArmIkLabels {
             data: wqm_models::Data::new(model),
             jac: nalgebra::Matrix6xX::zeros(model.nv()),
             gain,
+            rot_ratio: None,
             max_error_m,
             max_error_rad,
             ee_frame: robot.ids.ee_frame,
             joints,
         })
+    }
+
+    /// The same labeller with its own gain `k_r` for the rotation error (`arm_ik_gain_rot`):
+    /// a label corrects `k_r` of the clipped rotation error and `arm_ik_gain` of the position's.
+    pub fn with_rotation_gain(mut self, gain_rot: f64) -> Self {
+        self.rot_ratio = Some(gain_rot / self.gain);
+        self
     }
 
     /// Blends the arm's kinematic labels into `out` (torque labels of every action) with weight
@@ -550,7 +571,10 @@ impl ArmIkLabels {
         // The expert's EE task clips its errors the same way.
         let clip = wqm_wbc::plan::Planner::clip;
         let e_p = clip(target.translation - ee.translation, self.max_error_m);
-        let e_r = clip(wqm_models::spatial::log3(&(target.rotation * ee.rotation.transpose())), self.max_error_rad);
+        let mut e_r = clip(wqm_models::spatial::log3(&(target.rotation * ee.rotation.transpose())), self.max_error_rad);
+        if let Some(r) = self.rot_ratio {
+            e_r *= r;
+        }
         let e = nalgebra::Vector6::new(e_p.x, e_p.y, e_p.z, e_r.x, e_r.y, e_r.z);
         let n = self.joints.len();
         let mut ja = nalgebra::DMatrix::<f64>::zeros(6, n);
@@ -788,8 +812,18 @@ impl Expert {
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
-    pub fn with_arm_ik(mut self, robot: &Robot, contract: &Contract, gain: f64, max_error: Option<[f64; 2]>) -> Result<Self> {
-        self.arm_ik = Some(ArmIkLabels::new(robot, contract, self.wbc.settings(), gain, max_error)?);
+    pub fn with_arm_ik(self, robot: &Robot, contract: &Contract, gain: f64, max_error: Option<[f64; 2]>) -> Result<Self> {
+        self.with_arm_ik_gains(robot, contract, gain, None, max_error)
+    }
+
+    /// [`Expert::with_arm_ik`] with the rotation error's own gain `gain_rot` where given
+    /// (`arm_ik_gain_rot`).
+    pub fn with_arm_ik_gains(mut self, robot: &Robot, contract: &Contract, gain: f64, gain_rot: Option<f64>, max_error: Option<[f64; 2]>) -> Result<Self> {
+        let ik = ArmIkLabels::new(robot, contract, self.wbc.settings(), gain, max_error)?;
+        self.arm_ik = Some(match gain_rot {
+            Some(k) => ik.with_rotation_gain(k),
+            None => ik,
+        });
         Ok(self)
     }
 
@@ -812,7 +846,7 @@ impl Expert {
     pub fn with_labels(self, robot: &Robot, contract: &Contract, settings: &ImitationSettings) -> Result<Self> {
         let expert = match settings.arm_labels {
             ArmLabels::Torque => self,
-            ArmLabels::Ik => self.with_arm_ik(robot, contract, settings.arm_ik_gain, settings.arm_ik_max_error)?,
+            ArmLabels::Ik => self.with_arm_ik_gains(robot, contract, settings.arm_ik_gain, settings.arm_ik_gain_rot, settings.arm_ik_max_error)?,
         };
         let expert = if settings.wheel_skid_labels { expert.with_skid_wheel_labels(robot, contract)? } else { expert };
         match settings.wheel_labels {

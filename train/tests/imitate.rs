@@ -545,6 +545,92 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
 }
 
 #[test]
+fn the_rotation_gain_of_the_ik_arm_labels_removes_its_share_of_the_rotation_error_and_leaves_the_position_gain() {
+    use wqm_models::{forward_kinematics, generalized_gravity, update_frame_placements, Data, SE3};
+    let robot = Robot::wqm().unwrap();
+    let (contract, env, _) = common::moving_env(&robot);
+    let model = &robot.model;
+    let q = env.with_measurement(|m, _| m.q.clone());
+    let mut data = Data::new(model);
+    let ee_at = |data: &mut Data, q: &nalgebra::DVector<f64>| {
+        forward_kinematics(model, data, q).unwrap();
+        update_frame_placements(model, data);
+        data.o_m_f[robot.ids.ee_frame]
+    };
+    let ee = ee_at(&mut data, &q);
+    let g = generalized_gravity(model, &mut data, &q).unwrap().clone();
+    let wbc = wqm_wbc::WbcSettings::default();
+    let cfg = &contract.config;
+    let n = contract.joint_map.len();
+    let arm: Vec<usize> = (0..n).filter(|&k| cfg.joint_names[k].starts_with("arm_")).collect();
+    let torque_labels = vec![0.0f32; n];
+    // The EE after the arm's step that a label asks for (gravity's share taken out).
+    let mut ee_after = |label: &[f32]| {
+        let mut q1 = q.clone();
+        for &k in &arm {
+            let joint = &model.joints()[contract.joint_map[k]];
+            q1[joint.idx_q] = f64::from(label[k]) * contract.scale[k] + cfg.default_joint_pos[k] - g[joint.idx_v] / cfg.kp[k];
+        }
+        ee_at(&mut data, &q1)
+    };
+    let label = |target: &SE3, gain: f64, gain_rot: Option<f64>| {
+        let ik = wqm_train::imitate::ArmIkLabels::new(&robot, &contract, &wbc, gain, None).unwrap();
+        let mut ik = match gain_rot {
+            Some(k) => ik.with_rotation_gain(k),
+            None => ik,
+        };
+        let mut out = torque_labels.clone();
+        assert!(ik.blend(&robot, &contract, &q, target, 0.0, &mut out));
+        out
+    };
+    // A 2.7 cm, 0.05 rad error, as in the test of the one gain.
+    let mut target = ee;
+    target.translation += nalgebra::Vector3::new(0.02, -0.01, 0.015);
+    target.rotation = wqm_models::spatial::exp3(&nalgebra::Vector3::new(0.0, 0.03, 0.04)) * ee.rotation;
+    let error = |at: &SE3| {
+        let p = (target.translation - at.translation).norm();
+        let r = wqm_models::spatial::log3(&(target.rotation * at.rotation.transpose())).norm();
+        (p, r)
+    };
+    let (p0, r0) = error(&ee);
+    // The rotation gain equal to the position's gives the one-gain label.
+    let (one, same) = (label(&target, 0.3, None), label(&target, 0.3, Some(0.3)));
+    for k in 0..n {
+        assert!((one[k] - same[k]).abs() < 1e-6, "{}: {} vs {}", cfg.joint_names[k], one[k], same[k]);
+    }
+    // Position gain 0.3, rotation gain 1: the step removes most of the rotation error (here
+    // 0.050 -> 0.003 rad) where one gain of 0.3 removes about 30 % of it (-> 0.036 rad). The
+    // position's share shrinks a little (here 25 % -> 20 % of the error), as the larger wrist
+    // step moves the EE point through the arm's coupling and the damping.
+    let (p1, r1) = error(&ee_after(&label(&target, 0.3, Some(1.0))));
+    let (p3, r3) = error(&ee_after(&one));
+    eprintln!("one gain: {p0:.4} -> {p3:.4} m, {r0:.4} -> {r3:.4} rad; two gains: {p1:.4} m, {r1:.4} rad");
+    assert!(p1 / p0 <= 1.0 - 0.5 * 0.3 && p1 / p0 >= 1.0 - 1.05 * 0.3, "position {p0:.4} -> {p1:.4}");
+    assert!(r1 / r0 <= 1.0 - 0.7 && r1 / r0 >= 0.0, "rotation {r0:.4} -> {r1:.4}");
+    assert!(r3 / r0 >= 1.0 - 1.05 * 0.3 && r1 < 0.5 * r3, "one gain: rotation {r0:.4} -> {r3:.4}; two gains: {r1:.4}");
+    // The setting is read from the training TOML, checked by name, and reaches the labels: the
+    // first round (the expert acts, the same untrained network) trains on other labels.
+    let parsed: ImitationSettings = toml::from_str("arm_labels = \"ik\"\narm_ik_gain = 0.3\narm_ik_gain_rot = 1.0").unwrap();
+    assert_eq!((parsed.arm_ik_gain, parsed.arm_ik_gain_rot), (0.3, Some(1.0)));
+    assert_eq!(ImitationSettings::default().arm_ik_gain_rot, None);
+    let bad = ImitationSettings { arm_ik_gain_rot: Some(2.5), ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("arm_ik_gain_rot"));
+    let bad = ImitationSettings { arm_ik_gain_rot: Some(-1.0), ..ImitationSettings::default() };
+    assert!(bad.validate().unwrap_err().contains("arm_ik_gain_rot"));
+    let first_round = |gain_rot: Option<f64>| {
+        let mut s = small(0);
+        s.imitation.arm_labels = wqm_train::imitate::ArmLabels::Ik;
+        s.imitation.arm_ik_gain = 0.3;
+        s.imitation.arm_ik_gain_rot = gain_rot;
+        let (mut t, mut im) = start(&robot, &s);
+        im.round(&mut t).unwrap()
+    };
+    let (two, one_gain) = (first_round(Some(1.0)), first_round(None));
+    assert!(two.samples > 0 && two.train_loss.is_finite(), "{two:?}");
+    assert!((two.train_loss - one_gain.train_loss).abs() > 1e-3 * one_gain.train_loss, "{} vs {}", two.train_loss, one_gain.train_loss);
+}
+
+#[test]
 fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_experts_reference() {
     use wqm_models::{compute_joint_jacobians, forward_kinematics, frame_jacobian, update_frame_placements, Data, ReferenceFrame, SE3};
     use wqm_train::imitate::{WheelLabels, WheelStanceLabels};
