@@ -287,6 +287,14 @@ fn the_bundled_recipe_parses_and_pins_its_experts_planner() {
     // The fourth recipe: the arm labelled by differential IK, targets up to the stand EE's height.
     assert_eq!((s.imitation.arm_labels, s.imitation.arm_ik_gain, s.imitation.arm_ik_max_error), (wqm_train::imitate::ArmLabels::Ik, 0.3, None));
     assert_eq!(s.env.target_height_m, [0.2, 1.25]);
+    // The fifth recipe: the rotation error labelled at its own gain.
+    assert_eq!(s.imitation.arm_ik_gain_rot, Some(0.6));
+    // The PPO phases carry the imitation's tables unchanged but for the std after it (a resumed
+    // run does not imitate again).
+    for ppo in [include_str!("../../models/policies/rfm/ppo.toml"), include_str!("../../models/policies/rfm/ppo_precision.toml")] {
+        let ppo: TrainSettings = toml::from_str(ppo).unwrap();
+        assert_eq!(ImitationSettings { std_after: s.imitation.std_after, ..ppo.imitation }, s.imitation);
+    }
 }
 
 #[test]
