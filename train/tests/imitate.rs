@@ -309,9 +309,9 @@ fn the_bundled_ppo_phases_parse_and_the_precision_phase_changes_only_what_it_nam
     // The second phase: the seed's clip of the cumulative penalty, 50 critic-only iterations of 150.
     assert_eq!((ppo.env.rfm.cumulative_clip, ppo.critic_warmup, ppo.iterations), (20.0, 50, 150));
     // The third resumes where the second ends: 50 more critic-only iterations on its reward, then
-    // 150 PPO iterations.
+    // 200 PPO iterations.
     assert_eq!(precision.critic_warmup, ppo.iterations + 50);
-    assert_eq!(precision.iterations, precision.critic_warmup + 150);
+    assert_eq!(precision.iterations, precision.critic_warmup + 200);
     assert_eq!(precision.env.rfm.cumulative_clip, 3.0);
     assert_eq!((precision.ppo.desired_kl, precision.ppo.min_learning_rate), (0.03, 1e-6));
     // Everything else is the second phase's.
