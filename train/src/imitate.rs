@@ -189,7 +189,8 @@ pub struct ImitationSettings {
     pub arm_ik_gain_rot: Option<f64>,
     /// With `arm_labels = "ik"`: the clips of the EE position and rotation errors before the
     /// step, m and rad (default: the expert's `ee.max_error_m` and `ee.max_error_rad`). The
-    /// largest step one label asks for is `arm_ik_gain` times these.
+    /// largest step one label asks for is `arm_ik_gain` times these (`arm_ik_gain_rot` times
+    /// the rotation's where it is set).
     pub arm_ik_max_error: Option<[f64; 2]>,
     /// How the wheels' labels are formed (`torque`, the default, `stance` or `reference`). A
     /// torque label is the measured speed plus the expert's torque over `Kd`, so a fitted speed
@@ -547,8 +548,9 @@ impl ArmIkLabels {
         })
     }
 
-    /// The same labeller with its own gain `k_r` for the rotation error (`arm_ik_gain_rot`):
-    /// a label corrects `k_r` of the clipped rotation error and `arm_ik_gain` of the position's.
+    /// The same labeller with its own gain `k_r` for the rotation error (`arm_ik_gain_rot`, in
+    /// (0, 2] as `ImitationSettings::validate` checks): a label corrects `k_r` of the clipped
+    /// rotation error and `arm_ik_gain` of the position's.
     pub fn with_rotation_gain(mut self, gain_rot: f64) -> Self {
         self.rot_ratio = Some(gain_rot / self.gain);
         self
