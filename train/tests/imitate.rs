@@ -439,26 +439,46 @@ fn the_arm_and_wheel_loss_factors_weigh_their_own_actions_only() {
     assert!(e.contains("wheel_loss_factor"), "{e}");
 }
 
+/// The EE placement at `q` (forward kinematics into `data`).
+fn ee_of(robot: &Robot, data: &mut wqm_models::Data, q: &nalgebra::DVector<f64>) -> wqm_models::SE3 {
+    wqm_models::forward_kinematics(&robot.model, data, q).unwrap();
+    wqm_models::update_frame_placements(&robot.model, data);
+    data.o_m_f[robot.ids.ee_frame]
+}
+
+/// The setting of the arm's IK-label tests: the moving environment's contract and
+/// configuration, the EE there, the gravity torques and the arm's action indices.
+struct ArmIkCase {
+    contract: wqm_policy::Contract,
+    q: nalgebra::DVector<f64>,
+    ee: wqm_models::SE3,
+    g: nalgebra::DVector<f64>,
+    arm: Vec<usize>,
+}
+
+fn arm_ik_case(robot: &Robot) -> ArmIkCase {
+    let (contract, env, _) = common::moving_env(robot);
+    let q = env.with_measurement(|m, _| m.q.clone());
+    let mut data = wqm_models::Data::new(&robot.model);
+    let ee = ee_of(robot, &mut data, &q);
+    let g = wqm_models::generalized_gravity(&robot.model, &mut data, &q).unwrap().clone();
+    let cfg = &contract.config;
+    let arm: Vec<usize> = (0..contract.joint_map.len()).filter(|&k| cfg.joint_names[k].starts_with("arm_")).collect();
+    assert_eq!(arm.len(), 6);
+    ArmIkCase { contract, q, ee, g, arm }
+}
+
 #[test]
 fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity() {
-    use wqm_models::{forward_kinematics, generalized_gravity, update_frame_placements, Data, SE3};
+    use wqm_models::{Data, SE3};
     let robot = Robot::wqm().unwrap();
-    let (contract, env, _) = common::moving_env(&robot);
+    let ArmIkCase { contract, q, ee, g, arm } = arm_ik_case(&robot);
     let model = &robot.model;
-    let q = env.with_measurement(|m, _| m.q.clone());
     let mut data = Data::new(model);
-    let ee_at = |data: &mut Data, q: &nalgebra::DVector<f64>| {
-        forward_kinematics(model, data, q).unwrap();
-        update_frame_placements(model, data);
-        data.o_m_f[robot.ids.ee_frame]
-    };
-    let ee = ee_at(&mut data, &q);
-    let g = generalized_gravity(model, &mut data, &q).unwrap().clone();
+    let ee_at = |data: &mut Data, q: &nalgebra::DVector<f64>| ee_of(&robot, data, q);
     let wbc = wqm_wbc::WbcSettings::default();
     let cfg = &contract.config;
     let n = contract.joint_map.len();
-    let arm: Vec<usize> = (0..n).filter(|&k| cfg.joint_names[k].starts_with("arm_")).collect();
-    assert_eq!(arm.len(), 6);
     let torque_labels: Vec<f32> = (0..n).map(|k| 0.1 * k as f32 - 1.0).collect();
     // The arm's joint step the label asks for, gravity's share taken out: q* - q - g / Kp.
     let step_of = |label: &[f32], k: usize| {
@@ -554,23 +574,14 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
 
 #[test]
 fn the_rotation_gain_of_the_ik_arm_labels_removes_its_share_of_the_rotation_error_and_leaves_the_position_gain() {
-    use wqm_models::{forward_kinematics, generalized_gravity, update_frame_placements, Data, SE3};
+    use wqm_models::{Data, SE3};
     let robot = Robot::wqm().unwrap();
-    let (contract, env, _) = common::moving_env(&robot);
+    let ArmIkCase { contract, q, ee, g, arm } = arm_ik_case(&robot);
     let model = &robot.model;
-    let q = env.with_measurement(|m, _| m.q.clone());
     let mut data = Data::new(model);
-    let ee_at = |data: &mut Data, q: &nalgebra::DVector<f64>| {
-        forward_kinematics(model, data, q).unwrap();
-        update_frame_placements(model, data);
-        data.o_m_f[robot.ids.ee_frame]
-    };
-    let ee = ee_at(&mut data, &q);
-    let g = generalized_gravity(model, &mut data, &q).unwrap().clone();
     let wbc = wqm_wbc::WbcSettings::default();
     let cfg = &contract.config;
     let n = contract.joint_map.len();
-    let arm: Vec<usize> = (0..n).filter(|&k| cfg.joint_names[k].starts_with("arm_")).collect();
     let torque_labels = vec![0.0f32; n];
     // The EE after the arm's step that a label asks for (gravity's share taken out).
     let mut ee_after = |label: &[f32]| {
@@ -579,7 +590,7 @@ fn the_rotation_gain_of_the_ik_arm_labels_removes_its_share_of_the_rotation_erro
             let joint = &model.joints()[contract.joint_map[k]];
             q1[joint.idx_q] = f64::from(label[k]) * contract.scale[k] + cfg.default_joint_pos[k] - g[joint.idx_v] / cfg.kp[k];
         }
-        ee_at(&mut data, &q1)
+        ee_of(&robot, &mut data, &q1)
     };
     let label = |target: &SE3, gain: f64, gain_rot: Option<f64>| {
         let ik = wqm_train::imitate::ArmIkLabels::new(&robot, &contract, &wbc, gain, None).unwrap();
