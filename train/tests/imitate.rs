@@ -456,6 +456,21 @@ struct ArmIkCase {
     arm: Vec<usize>,
 }
 
+/// A target 2.7 cm and 0.05 rad from `ee`.
+fn small_error_target(ee: &wqm_models::SE3) -> wqm_models::SE3 {
+    let mut target = *ee;
+    target.translation += nalgebra::Vector3::new(0.02, -0.01, 0.015);
+    target.rotation = wqm_models::spatial::exp3(&nalgebra::Vector3::new(0.0, 0.03, 0.04)) * ee.rotation;
+    target
+}
+
+/// The position and rotation errors (m, rad) of `at` from `target`.
+fn pose_error(target: &wqm_models::SE3, at: &wqm_models::SE3) -> (f64, f64) {
+    let p = (target.translation - at.translation).norm();
+    let r = wqm_models::spatial::log3(&(target.rotation * at.rotation.transpose())).norm();
+    (p, r)
+}
+
 fn arm_ik_case(robot: &Robot) -> ArmIkCase {
     let (contract, env, _) = common::moving_env(robot);
     let q = env.with_measurement(|m, _| m.q.clone());
@@ -505,14 +520,8 @@ fn the_ik_arm_labels_step_the_arm_toward_the_target_and_hold_it_against_gravity(
     assert!(arm.iter().any(|&k| g[model.joints()[contract.joint_map[k]].idx_v].abs() > 0.5), "gravity loads the arm");
     // A small error (2.7 cm, 0.05 rad): the step, applied to the kinematics, removes about the
     // gain's share of it (checked on the forward kinematics, not on the Jacobian it came from).
-    let mut target = ee;
-    target.translation += nalgebra::Vector3::new(0.02, -0.01, 0.015);
-    target.rotation = wqm_models::spatial::exp3(&nalgebra::Vector3::new(0.0, 0.03, 0.04)) * ee.rotation;
-    let error = |at: &SE3| {
-        let p = (target.translation - at.translation).norm();
-        let r = wqm_models::spatial::log3(&(target.rotation * at.rotation.transpose())).norm();
-        (p, r)
-    };
+    let target = small_error_target(&ee);
+    let error = |at: &SE3| pose_error(&target, at);
     let (p0, r0) = error(&ee);
     for gain in [1.0, 0.3] {
         let label = label_for(&target, gain, 0.0);
@@ -603,14 +612,8 @@ fn the_rotation_gain_of_the_ik_arm_labels_removes_its_share_of_the_rotation_erro
         out
     };
     // A 2.7 cm, 0.05 rad error, as in the test of the one gain.
-    let mut target = ee;
-    target.translation += nalgebra::Vector3::new(0.02, -0.01, 0.015);
-    target.rotation = wqm_models::spatial::exp3(&nalgebra::Vector3::new(0.0, 0.03, 0.04)) * ee.rotation;
-    let error = |at: &SE3| {
-        let p = (target.translation - at.translation).norm();
-        let r = wqm_models::spatial::log3(&(target.rotation * at.rotation.transpose())).norm();
-        (p, r)
-    };
+    let target = small_error_target(&ee);
+    let error = |at: &SE3| pose_error(&target, at);
     let (p0, r0) = error(&ee);
     // The rotation gain equal to the position's gives the one-gain label.
     let (one, same) = (label(&target, 0.3, None), label(&target, 0.3, Some(0.3)));
