@@ -625,7 +625,7 @@ fn the_rotation_gain_of_the_ik_arm_labels_removes_its_share_of_the_rotation_erro
     // position's share shrinks a little (here 25 % -> 20 % of the error), as the larger wrist
     // step moves the EE point through the arm's coupling and the damping.
     let (p1, r1) = error(&ee_after(&label(&target, 0.3, Some(1.0))));
-    let (p3, r3) = error(&ee_after(&one));
+    let (_, r3) = error(&ee_after(&one));
     assert!(p1 / p0 <= 1.0 - 0.5 * 0.3 && p1 / p0 >= 1.0 - 1.05 * 0.3, "position {p0:.4} -> {p1:.4}");
     assert!(r1 / r0 <= 1.0 - 0.7 && r1 / r0 >= 0.0, "rotation {r0:.4} -> {r1:.4}");
     assert!(r3 / r0 >= 1.0 - 1.05 * 0.3 && r1 < 0.5 * r3, "one gain: rotation {r0:.4} -> {r3:.4}; two gains: {r1:.4}");
