@@ -21,6 +21,8 @@ fn wqm_train_writes_a_run_that_resumes_and_whose_actor_wqm_compare_runs() {
     let svg = std::fs::read_to_string(out.join("curves.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("mean episode return"));
 
+    let actor2 = std::fs::read(out.join("actor.onnx")).unwrap();
+
     // Resume to 3 iterations: the first two rows are kept as they were.
     let ck = out.join("checkpoint.json");
     let (ok, _, err) = wqm(&["train", "--resume", ck.to_str().unwrap(), "--iterations", "3", "--out", out_s, "--no-timing", "--quiet"]);
@@ -28,6 +30,18 @@ fn wqm_train_writes_a_run_that_resumes_and_whose_actor_wqm_compare_runs() {
     let log3 = std::fs::read_to_string(out.join("train_log.csv")).unwrap();
     assert_eq!(log3.lines().count(), 4);
     assert!(log3.starts_with(&log), "resuming rewrote the earlier rows");
+    assert_ne!(std::fs::read(out.join("actor.onnx")).unwrap(), actor2, "the third iteration did not move the actor");
+
+    // A past checkpoint resumed with nothing left to run is exported as it was saved.
+    let past = dir.join("past");
+    let ck2 = out.join("checkpoints/iter_00002.json");
+    let (ok, _, err) = wqm(&["train", "--resume", ck2.to_str().unwrap(), "--iterations", "2", "--out", past.to_str().unwrap(), "--no-timing", "--quiet"]);
+    assert!(ok && err.contains("2 iterations"), "{err}");
+    assert_eq!(std::fs::read(past.join("actor.onnx")).unwrap(), actor2, "the export of iteration 2 differs from the actor written then");
+    for f in ["deploy.toml", "estimator.onnx", "checkpoint.json", "train_log.csv"] {
+        assert!(past.join(f).is_file(), "{f} missing from the export");
+    }
+    assert_eq!(std::fs::read_to_string(past.join("train_log.csv")).unwrap(), log);
 
     // The exported actor is a controller of the comparison.
     let spec = format!("policy:{}+{}@{}", out.join("actor.onnx").display(), out.join("estimator.onnx").display(), out.join("deploy.toml").display());

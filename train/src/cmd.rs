@@ -120,6 +120,8 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         write(&args.out.join("deploy.toml"), e.deploy)?;
         curves_svg(&args.out.join("curves.svg"), &t.log)
     };
+    // The iteration whose files were written last.
+    let mut saved_at = None;
     // The imitation warm start (fresh runs only: a resumed run continues PPO).
     if !resumed && trainer.settings.imitation.rounds > 0 {
         let settings = trainer.settings.imitation.clone();
@@ -153,6 +155,7 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         // `save` exports the actor as it stands now, after the final fit.
         im.finish(&mut trainer)?;
         save(&trainer)?;
+        saved_at = Some(trainer.iteration);
     }
     while trainer.iteration < total {
         let r = trainer.iterate()?;
@@ -164,9 +167,12 @@ pub fn train(robot: &Robot, args: &TrainArgs) -> Result<TrainReport> {
         }
         if trainer.iteration.is_multiple_of(every) || trainer.iteration >= total {
             save(&trainer)?;
+            saved_at = Some(trainer.iteration);
         }
     }
-    if trainer.log.is_empty() || !trainer.iteration.is_multiple_of(every) {
+    // A run with nothing left to do (a checkpoint resumed at or past `--iterations`) still
+    // writes its files: that is how a past checkpoint is exported.
+    if saved_at != Some(trainer.iteration) {
         save(&trainer)?;
     }
     Ok(TrainReport { last: trainer.log.last().cloned(), iterations: trainer.iteration, env_steps: trainer.env_steps, wall_s: t0.elapsed().as_secs_f64() })

@@ -30,7 +30,9 @@ enum Command {
         /// Training settings (TOML; `OUT/settings.toml` of a run is one). Defaults otherwise.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Continue from a checkpoint (`OUT/checkpoint.json`).
+        /// Continue from a checkpoint (`OUT/checkpoint.json`, or one of `OUT/checkpoints/`). With
+        /// nothing left to run (`--iterations` at or below the checkpoint's), the run only writes
+        /// the checkpoint's actor, deploy file and log into `--out`: a past checkpoint's export.
         #[arg(long)]
         resume: Option<PathBuf>,
         /// Output directory.
