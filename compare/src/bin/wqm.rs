@@ -31,8 +31,9 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Continue from a checkpoint (`OUT/checkpoint.json`, or one of `OUT/checkpoints/`). With
-        /// nothing left to run (`--iterations` at or below the checkpoint's), the run only writes
-        /// the checkpoint's actor, deploy file and log into `--out`: a past checkpoint's export.
+        /// nothing left to run (`--iterations` at or below the checkpoint's), the run trains
+        /// nothing and writes the checkpoint's files (actor, deploy file, log, curves, checkpoint)
+        /// into `--out`: a past checkpoint's export.
         #[arg(long)]
         resume: Option<PathBuf>,
         /// Output directory.
