@@ -7,11 +7,15 @@ Each RUN_DIR is the `--out` of `wqm compare` without `--no-steps` (it reads `tri
 `steps.csv`). Per controller and bearing bin (0-45, 45-90, 90-135, 135-180 degrees, measured
 from the trunk's heading at the first logged step to the target's ground position, as seen from
 the trunk), it prints the trials, how many survived (no failure), how many reached the target
-(`reached`), and the survivors' mean final EE position and orientation errors. Needs pandas.
+(`reached`), the survivors' mean final EE position and orientation errors, and the median of
+each trial's largest turn toward the target (the trunk's yaw change from its first heading, in
+degrees, signed positive toward the side the target lies on). A last line gives that turn's
+median and largest value over all trials beyond 90 degrees. Needs pandas and numpy.
 """
 import math
 import sys
 
+import numpy as np
 import pandas as pd
 
 BINS = [(0, 45), (45, 90), (90, 135), (135, 180.001)]
@@ -24,14 +28,22 @@ def yaw_of(qx, qy, qz, qw):
 def breakdown(run_dir):
     trials = pd.read_csv(f"{run_dir}/trials.csv")
     steps = pd.read_csv(f"{run_dir}/steps.csv")
-    first = steps.sort_values("t_s").groupby(["controller", "trial"]).head(1).set_index(["controller", "trial"])
+    steps = steps.sort_values("t_s")
+    first = steps.groupby(["controller", "trial"]).head(1).set_index(["controller", "trial"])
+    yaws = {
+        k: np.unwrap(np.arctan2(2.0 * (g.base_qw * g.base_qz + g.base_qx * g.base_qy), 1.0 - 2.0 * (g.base_qy**2 + g.base_qz**2)).to_numpy())
+        for k, g in steps.groupby(["controller", "trial"])
+    }
     rows = []
     for _, t in trials.iterrows():
         s = first.loc[(t["controller"], t["trial"])]
         yaw = yaw_of(s["base_qx"], s["base_qy"], s["base_qz"], s["base_qw"])
         dx, dy = s["target_x_m"] - s["base_x_m"], s["target_y_m"] - s["base_y_m"]
-        bearing = abs(math.degrees(math.atan2(dy, dx) - yaw))
-        bearing = 360.0 - bearing % 360.0 if bearing % 360.0 > 180.0 else bearing % 360.0
+        signed = math.degrees(math.atan2(dy, dx) - yaw) % 360.0
+        signed = signed - 360.0 if signed > 180.0 else signed
+        bearing = abs(signed)
+        turned = np.degrees(yaws[(t["controller"], t["trial"])] - yaw)
+        turn = float(np.max(turned if signed >= 0.0 else -turned))
         rows.append({
             "controller": t["controller"],
             "bearing_deg": bearing,
@@ -40,18 +52,23 @@ def breakdown(run_dir):
             "reached": bool(t["reached"]),
             "d_p": t["ee_pos_err_m"],
             "d_theta": t["ee_rot_err_rad"],
+            "turn_deg": turn,
         })
     df = pd.DataFrame(rows)
     print(f"## {run_dir}")
-    print("| controller | bearing deg | trials | survived | reached | survivors' d_p m | d_theta rad |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| controller | bearing deg | trials | survived | reached | survivors' d_p m | d_theta rad | largest turn toward it deg (median) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for c, g in df.groupby("controller", sort=False):
         for lo, hi in BINS:
             b = g[(g.bearing_deg >= lo) & (g.bearing_deg < hi)]
             alive = b[b.survived]
             d_p = f"{alive.d_p.mean():.3f}" if len(alive) else "-"
             d_t = f"{alive.d_theta.mean():.3f}" if len(alive) else "-"
-            print(f"| {c} | {lo}-{min(hi, 180):.0f} | {len(b)} | {len(alive)} | {int(b.reached.sum())} | {d_p} | {d_t} |")
+            turn = f"{b.turn_deg.median():.0f}" if len(b) else "-"
+            print(f"| {c} | {lo}-{min(hi, 180):.0f} | {len(b)} | {len(alive)} | {int(b.reached.sum())} | {d_p} | {d_t} | {turn} |")
+        behind = g[g.bearing_deg > 90.0]
+        if len(behind):
+            print(f"\n{c}: beyond 90 degrees ({len(behind)} trials), largest turn toward the target: median {behind.turn_deg.median():.0f}, at most {behind.turn_deg.max():.0f} degrees\n")
 
 
 if __name__ == "__main__":
