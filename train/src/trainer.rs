@@ -77,6 +77,11 @@ pub struct TrainSettings {
     /// actor was fitted on the statistics it starts with; moving them changes its actions
     /// without an update.
     pub freeze_obs_normalizer: bool,
+    /// The action std a run resumed from a checkpoint that has done PPO iterations starts
+    /// with, on every action (default none: the checkpoint's own std is kept). A checkpoint of
+    /// an imitation phase, which has done no PPO, takes `imitation.std_after` instead. For a
+    /// phase that explores at a larger std than the one after it.
+    pub resume_std: Option<f64>,
     /// The environments.
     pub env: EnvSettings,
     /// PPO.
@@ -105,6 +110,7 @@ impl Default for TrainSettings {
             critic_warmup: 0,
             critic_warmup_lr: 1e-3,
             freeze_obs_normalizer: false,
+            resume_std: None,
             env: EnvSettings::default(),
             ppo: PpoSettings::default(),
             network: NetworkSettings::default(),
@@ -406,6 +412,9 @@ impl Trainer {
                 bail!("{name} = {x}: expected a positive factor on the robot's PD gains");
             }
         }
+        if let Some(s) = settings.resume_std.filter(|s| !(*s > 0.0 && s.is_finite())) {
+            bail!("resume_std = {s}: expected a positive action standard deviation");
+        }
         if !(settings.critic_warmup_lr > 0.0 && settings.critic_warmup_lr.is_finite()) {
             bail!("critic_warmup_lr = {}: expected a positive learning rate", settings.critic_warmup_lr);
         }
@@ -495,6 +504,9 @@ impl Trainer {
             }
         } else {
             t.learner.lr.lr = checkpoint.learning_rate;
+            if let Some(std) = t.settings.resume_std {
+                t.learner.set_std(std);
+            }
         }
         t.obs_normalizer = checkpoint.obs_normalizer;
         t.critic_normalizer = checkpoint.critic_normalizer;

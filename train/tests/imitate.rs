@@ -267,9 +267,23 @@ fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
     let (lr, std) = (after.learning_rate, after.log_std.clone());
     after.settings.ppo.learning_rate = 3e-4;
     after.settings.imitation.std_after = 0.05;
-    let r = Trainer::resume(&robot, after, None).unwrap();
+    let r = Trainer::resume(&robot, after.clone(), None).unwrap();
     assert_eq!(r.learner.lr.lr, lr);
     assert_eq!(r.checkpoint().log_std, std);
+    // ... unless resume_std asks for another std, on every action; the rate is still kept.
+    assert!(std.iter().all(|s| (s.exp() - 0.07).abs() > 1e-3), "the checkpoint's std is not the one asked for: {std:?}");
+    after.settings.resume_std = Some(0.07);
+    let r = Trainer::resume(&robot, after.clone(), None).unwrap();
+    assert_eq!(r.learner.lr.lr, lr);
+    let resumed = r.checkpoint().log_std;
+    assert_eq!(resumed.len(), std.len());
+    assert!(resumed.iter().all(|s| (s.exp() - 0.07).abs() < 1e-6), "{resumed:?}");
+    // A std that is not a positive number is refused by name.
+    for bad in [0.0, -0.1, f64::NAN] {
+        after.settings.resume_std = Some(bad);
+        let e = Trainer::resume(&robot, after.clone(), None).err().expect("refused").to_string();
+        assert!(e.contains("resume_std"), "{e}");
+    }
 }
 
 #[test]
