@@ -281,8 +281,8 @@ fn ppo_resumed_from_the_end_of_imitation_starts_from_the_new_settings() {
     // A std that is not a positive number is refused by name.
     for bad in [0.0, -0.1, f64::NAN] {
         after.settings.resume_std = Some(bad);
-        let e = Trainer::resume(&robot, after.clone(), None).err().expect("refused").to_string();
-        assert!(e.contains("resume_std"), "{e}");
+        let Err(e) = Trainer::resume(&robot, after.clone(), None) else { panic!("resume_std = {bad} was accepted") };
+        assert!(e.to_string().contains("resume_std"), "{e}");
     }
 }
 
