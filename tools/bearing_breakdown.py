@@ -11,8 +11,9 @@ the trunk), it prints the trials, how many survived (no failure), how many reach
 each trial's largest turn toward the target (the trunk's yaw change from its first heading, in
 degrees, signed positive toward the side the target lies on), and the survivors' median
 horizontal distance from the trunk to the target at the first and at the last logged step (a
-trunk that turns and then drives away from the target ends farther than it started). A last line gives that turn's
-median and largest value over all trials beyond 90 degrees. Needs pandas and numpy.
+trunk that turns and then drives away from the target ends farther than it started). A last
+line gives that turn's median and largest value over all trials beyond 90 degrees. Needs
+pandas and numpy.
 """
 import math
 import sys

@@ -79,8 +79,8 @@ pub struct TrainSettings {
     pub freeze_obs_normalizer: bool,
     /// The action std a run resumed from a checkpoint that has done PPO iterations starts
     /// with, on every action (default none: the checkpoint's own std is kept). A checkpoint of
-    /// an imitation phase, which has done no PPO, takes `imitation.std_after` instead. For a
-    /// phase that explores at a larger std than the one after it.
+    /// an imitation phase, which has done no PPO, takes `imitation.std_after` instead. Used to
+    /// follow a phase that explored at a larger std with one at a smaller std.
     pub resume_std: Option<f64>,
     /// The environments.
     pub env: EnvSettings,
