@@ -631,6 +631,7 @@ pub fn run_trial(
                 qdot: qdot.as_slice(),
                 tau_limit: &tau_limit,
                 base_angular_velocity_sq: r.base_angular_velocity.norm_squared(),
+                base_linear_velocity_xy_sq: r.v[0].powi(2) + r.v[1].powi(2),
                 projected_gravity_xy_sq: r.projected_gravity.x.powi(2) + r.projected_gravity.y.powi(2),
                 nominal_dev_m: dev,
             });

@@ -18,6 +18,8 @@
 //!   ([`r_mani`], [`r_loco`], [`BasicTerms`]);
 //! - fusion `r_t = (1 - D) r_mani + D r_loco + r_basic` ([`fuse`]).
 //!
+//! - our hold factor of the manipulation regularisation, off by default ([`regularisation_hold`]).
+//!
 //! What the seed leaves open is a setting here with the choice documented on its field
 //! ([`RfmSettings`]): sigma, sigma_s, M, gamma, a1, a2, the potential's discount, and the two
 //! regularisation rewards the seed omits (ours: [`regularisation_mani`], [`regularisation_loco`]).
@@ -78,6 +80,17 @@ pub fn r_pb(eps_previous: f64, eps: f64, gamma_pb: f64) -> f64 {
 /// `exp(-|w_base|^2 / s_w) exp(-nominal_dev / s_nd)`, in (0, 1].
 pub fn regularisation_mani(base_angular_velocity_sq: f64, nominal_dev_m: f64, s: &RfmSettings) -> f64 {
     (-base_angular_velocity_sq / s.reg_angular_velocity_sq).exp() * (-nominal_dev_m / s.reg_nominal_dev_m).exp()
+}
+
+/// Our hold factor of the manipulation regularisation (off unless `hold_velocity_sq` is set): a
+/// trunk that stays put once the EE is at the target, `exp(-g |v_xy|^2 / s_v)` with the gate
+/// `g = exp(-d_p / hold_sigma_m)`, so that driving toward a target far away costs nothing and a
+/// drift of the trunk away from a target already reached costs at once, in (0, 1].
+pub fn regularisation_hold(d_p: f64, base_linear_velocity_xy_sq: f64, s: &RfmSettings) -> f64 {
+    match s.hold_velocity_sq {
+        Some(s_v) => (-(-d_p / s.hold_sigma_m).exp() * base_linear_velocity_xy_sq / s_v).exp(),
+        None => 1.0,
+    }
 }
 
 /// Our locomotion regularisation (the seed omits its own): a level trunk while driving,
@@ -235,6 +248,12 @@ pub struct RfmSettings {
     pub reg_nominal_dev_m: f64,
     /// Scale of the squared trunk tilt in our locomotion regularisation (default 0.05).
     pub reg_tilt_sq: f64,
+    /// Scale of the trunk's squared horizontal velocity in the hold factor of the manipulation
+    /// regularisation ([`regularisation_hold`]), m^2/s^2 (default none: no hold factor, the
+    /// regularisation of the bundled chain).
+    pub hold_velocity_sq: Option<f64>,
+    /// Distance scale of the hold factor's gate `exp(-d_p / hold_sigma_m)`, m (default 0.05).
+    pub hold_sigma_m: f64,
     /// Basic-term weights (the seed's table).
     pub basic: BasicWeights,
     /// Fusion or ablation (default the RFM).
@@ -258,6 +277,8 @@ impl Default for RfmSettings {
             reg_angular_velocity_sq: 1.0,
             reg_nominal_dev_m: 0.5,
             reg_tilt_sq: 0.05,
+            hold_velocity_sq: None,
+            hold_sigma_m: 0.05,
             basic: BasicWeights::default(),
             fusion: Fusion::Rfm,
         }
@@ -276,6 +297,8 @@ impl RfmSettings {
             ("reg_angular_velocity_sq", self.reg_angular_velocity_sq),
             ("reg_nominal_dev_m", self.reg_nominal_dev_m),
             ("reg_tilt_sq", self.reg_tilt_sq),
+            ("hold_sigma_m", self.hold_sigma_m),
+            ("hold_velocity_sq", self.hold_velocity_sq.unwrap_or(1.0)),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -326,6 +349,8 @@ pub struct RfmInput<'a> {
     pub tau_limit: &'a [f64],
     /// `|w_base|^2`, rad^2/s^2.
     pub base_angular_velocity_sq: f64,
+    /// `v_x^2 + v_y^2` of the base's linear velocity in the base frame, m^2/s^2.
+    pub base_linear_velocity_xy_sq: f64,
     /// `g_x^2 + g_y^2` of the projected gravity.
     pub projected_gravity_xy_sq: f64,
     /// Nominal deviation of the wheels, m.
@@ -429,7 +454,7 @@ impl Rfm {
         t.r_ac = f64::from(u8::from(x.all_wheels_contact));
         t.r_dw = r_dw(x.eps_ref, t.eps, s.release_gamma, s.sigma_s);
         t.r_sa = x.arm_q.iter().zip(x.arm_q_static).map(|(q, q0)| (q - q0).abs()).sum();
-        t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s);
+        t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s) * regularisation_hold(x.d_p, x.base_linear_velocity_xy_sq, s);
         t.reg_loco = regularisation_loco(x.projected_gravity_xy_sq, s);
 
         let b = &mut t.basic;

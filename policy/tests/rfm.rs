@@ -99,6 +99,7 @@ fn input<'a>(d_p: f64, eps_ref: f64, action: Option<&'a [f64]>, tau: &'a [f64]) 
         qdot: &[1.0, 2.0],
         tau_limit: &[10.0, 20.0],
         base_angular_velocity_sq: 0.0,
+        base_linear_velocity_xy_sq: 0.0,
         projected_gravity_xy_sq: 0.0,
         nominal_dev_m: 0.0,
     }
@@ -174,4 +175,42 @@ fn settings_from_toml_refuse_unknown_keys_and_bad_values() {
     let bad = RfmSettings { micro_m: 1.0, ..RfmSettings::default() };
     assert!(bad.validate().unwrap_err().contains("micro_m"));
     assert!(Rfm::new(RfmSettings { sigma_m: 0.0, ..RfmSettings::default() }, 0.65).unwrap_err().contains("sigma_m"));
+}
+
+#[test]
+fn the_hold_factor_charges_trunk_motion_near_the_target_only_and_is_off_by_default() {
+    let off = RfmSettings::default();
+    assert_eq!(off.hold_velocity_sq, None);
+    for (d_p, v2) in [(0.0, 0.0), (0.0, 1.0), (0.02, 0.25), (1.0, 4.0)] {
+        assert_eq!(regularisation_hold(d_p, v2, &off), 1.0, "off by default, d_p {d_p}, v^2 {v2}");
+    }
+    let s: RfmSettings = toml::from_str("hold_velocity_sq = 0.01\nhold_sigma_m = 0.05\n").unwrap();
+    assert_eq!(s.hold_velocity_sq, Some(0.01));
+    // exp(-exp(-d_p / 0.05) v^2 / 0.01): at the target, 0.1 m/s costs e^-1 ...
+    assert!(close(regularisation_hold(0.0, 0.01, &s), (-1.0f64).exp()));
+    // ... one gate length off, exp(-e^-1) ...
+    assert!(close(regularisation_hold(0.05, 0.01, &s), (-(-1.0f64).exp()).exp()));
+    // ... and a trunk driving at 1 m/s toward a target 1 m away pays almost nothing.
+    let far = regularisation_hold(1.0, 1.0, &s);
+    assert!(far < 1.0 && far > 0.9999, "{far}");
+    assert_eq!(regularisation_hold(0.0, 0.0, &s), 1.0, "a still trunk is not charged");
+    // A step's manipulation regularisation is the product of both factors, off and on.
+    let tau = [1.0, 2.0];
+    let mut x = input(0.03, 0.0, None, &tau);
+    x.base_angular_velocity_sq = 0.2;
+    x.nominal_dev_m = 0.1;
+    x.base_linear_velocity_xy_sq = 0.04;
+    let plain = regularisation_mani(0.2, 0.1, &off);
+    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(&x);
+    assert_eq!(t_off.reg_mani, plain, "unchanged without the setting");
+    let t_on = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
+    assert!(close(t_on.reg_mani, plain * (-(-0.6f64).exp() * 4.0).exp()));
+    assert!(t_on.r_mani < t_off.r_mani, "the drift lowers the manipulation reward");
+    // Bad values are refused by name.
+    for bad in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+        let e = RfmSettings { hold_velocity_sq: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("hold_velocity_sq"), "{e}");
+    }
+    let e = Rfm::new(RfmSettings { hold_sigma_m: 0.0, ..s }, 0.65).unwrap_err();
+    assert!(e.contains("hold_sigma_m"), "{e}");
 }

@@ -609,6 +609,7 @@ impl Env {
                     qdot: qdot.as_slice(),
                     tau_limit: &self.tau_limit,
                     base_angular_velocity_sq: r.base_angular_velocity.norm_squared(),
+                    base_linear_velocity_xy_sq: r.v[0].powi(2) + r.v[1].powi(2),
                     projected_gravity_xy_sq: r.projected_gravity.x.powi(2) + r.projected_gravity.y.powi(2),
                     nominal_dev_m: dev,
                 });
