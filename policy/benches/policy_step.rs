@@ -1,12 +1,14 @@
 //! Inference of the seed-sized student actor (125-512-256-128-22, Elu) at batch 1 with tract,
 //! and the rest of a policy call: observation assembly (93 terms + a history frame, with the
-//! forward kinematics they need) and the PD of all 22 joints.
+//! forward kinematics they need) and the PD of all 22 joints; one step of the RFM reward
+//! (22 joints, 6 arm joints), without and with the hold factor.
 //! Run: `cargo bench -p wqm-policy --bench policy_step`; `tools/bench_onnx.py` puts the inference
 //! median next to onnxruntime's on the same file.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use wqm_models::{Controller, EeCommand, Measurement, Robot, SE3};
+use wqm_policy::rfm::{Rfm, RfmInput, RfmSettings};
 use wqm_policy::{Contract, Network, PolicyController};
 
 fn benches(c: &mut Criterion) {
@@ -44,6 +46,38 @@ fn benches(c: &mut Criterion) {
             black_box(tau[0])
         })
     });
+
+    let arm_q = [0.1, -0.7, 1.5, 0.05, -0.8, 0.02];
+    let arm_static = [0.0, -0.8, 1.6, 0.0, -0.8, 0.0];
+    let action: Vec<f64> = (0..22).map(|i| 0.1 * (i as f64).cos()).collect();
+    let torque: Vec<f64> = (0..22).map(|i| 5.0 * (i as f64 * 0.3).sin()).collect();
+    let qdot: Vec<f64> = (0..22).map(|i| 0.2 * (i as f64 * 0.7).cos()).collect();
+    let limit = vec![50.0; 22];
+    let input = RfmInput {
+        d_p: 0.04,
+        d_theta_frobenius: 0.08,
+        eps_ref: 0.3,
+        all_wheels_contact: true,
+        collision: false,
+        alive: true,
+        arm_q: &arm_q,
+        arm_q_static: &arm_static,
+        action: Some(&action),
+        tau: &torque,
+        qdot: &qdot,
+        tau_limit: &limit,
+        base_angular_velocity_sq: 0.01,
+        base_linear_velocity_xy_sq: 0.02,
+        projected_gravity_xy_sq: 0.001,
+        nominal_dev_m: 0.05,
+    };
+    for (name, settings) in [
+        ("rfm_step", RfmSettings::default()),
+        ("rfm_step_hold", RfmSettings { hold_velocity_sq: Some(0.01), ..RfmSettings::default() }),
+    ] {
+        let mut rfm = Rfm::new(settings, 0.65).expect("settings");
+        c.bench_function(name, |b| b.iter(|| black_box(rfm.step(black_box(&input)).total)));
+    }
 }
 
 criterion_group!(policy_step, benches);
