@@ -16,8 +16,7 @@
 //! - groups `r_mani = reg_m + reg_m (r*_ep + r_ep r*_eo) + r_pb - r_cb + r_ac`,
 //!   `r_loco = reg_l + reg_l r_dw - w_sa r_sa`, and the basic terms of the seed's table
 //!   ([`r_mani`], [`r_loco`], [`BasicTerms`]);
-//! - fusion `r_t = (1 - D) r_mani + D r_loco + r_basic` ([`fuse`]).
-//!
+//! - fusion `r_t = (1 - D) r_mani + D r_loco + r_basic` ([`fuse`]);
 //! - our hold factor of the manipulation regularisation, off by default ([`regularisation_hold`]).
 //!
 //! What the seed leaves open is a setting here with the choice documented on its field
