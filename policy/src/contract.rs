@@ -160,6 +160,13 @@ pub struct DeployConfig {
     /// Tensor names of the network.
     #[serde(default)]
     pub tensors: TensorNames,
+    /// The command's horizon, m (default none): a target farther than this horizontally from
+    /// the base is observed at this distance on the line to it, at its own height and
+    /// orientation (a carrot on the bearing), so that a policy trained on near targets drives
+    /// toward far ones instead of reading inputs it never saw. Applies to `command` and
+    /// `ee_target_error`; the target itself, and so every metric and reward, is unchanged.
+    #[serde(default)]
+    pub command_horizon_m: Option<f64>,
 }
 
 /// A deploy contract resolved against a robot: model joint index of every policy joint.
@@ -218,6 +225,7 @@ impl Contract {
             "history_length",
             "history_terms",
             "tensors",
+            "command_horizon_m",
         ];
         let entries: Vec<String> =
             metadata.iter().filter(|(k, _)| KEYS.contains(&k.as_str())).map(|(k, v)| format!("{k} = {v}")).collect();
@@ -290,6 +298,11 @@ impl Contract {
         if config.decimation == 0 {
             return bad("decimation must be at least 1".to_string());
         }
+        if let Some(r) = config.command_horizon_m {
+            if !(r.is_finite() && r > 0.0) {
+                return bad(format!("command_horizon_m = {r}: expected a positive distance in metres"));
+            }
+        }
         let history_terms = config
             .history_terms
             .clone()
@@ -333,6 +346,7 @@ impl Contract {
             history_length: 10,
             history_terms: None,
             tensors: TensorNames { history: Some("history".to_string()), ..TensorNames::default() },
+            command_horizon_m: None,
         };
         Self::resolve(config, robot)
     }

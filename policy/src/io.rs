@@ -9,6 +9,19 @@ use wqm_models::{forward_kinematics, update_frame_placements, Data, EeCommand, M
 
 use crate::contract::{Contract, ObsKind};
 
+/// The target's position as the policy observes it: `target` itself, or, when it lies farther
+/// than `horizon` m horizontally from `base`, the point at that distance on the horizontal line
+/// to it, at the target's own height (`DeployConfig::command_horizon_m`).
+pub fn within_horizon(target: &Vector3<f64>, base: &Vector3<f64>, horizon: Option<f64>) -> Vector3<f64> {
+    let Some(r) = horizon else { return *target };
+    let (dx, dy) = (target.x - base.x, target.y - base.y);
+    let d = dx.hypot(dy);
+    if d <= r || !d.is_finite() {
+        return *target;
+    }
+    Vector3::new(base.x + dx * r / d, base.y + dy * r / d, target.z)
+}
+
 /// Observation, history, last action and joint targets of one policy on one robot.
 #[derive(Clone, Debug)]
 pub struct PolicyIo {
@@ -186,12 +199,12 @@ impl PolicyIo {
                 ObsKind::Command => {
                     let t = &command.world_from_target;
                     rows(&(rt * t.rotation)).iter().for_each(|x| push(*x, s, c));
-                    let p = rt * (t.translation - base.translation);
+                    let p = rt * (within_horizon(&t.translation, &base.translation, cfg.command_horizon_m) - base.translation);
                     p.iter().for_each(|x| push(*x, s, c));
                 }
                 ObsKind::EeTargetError => {
                     let t = &command.world_from_target;
-                    let p = rt * (t.translation - ee.translation);
+                    let p = rt * (within_horizon(&t.translation, &base.translation, cfg.command_horizon_m) - ee.translation);
                     let w = rt * log3(&(t.rotation * ee.rotation.transpose()));
                     p.iter().chain(w.iter()).for_each(|x| push(*x, s, c));
                 }

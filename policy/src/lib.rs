@@ -31,7 +31,7 @@ use std::path::{Path, PathBuf};
 
 pub use contract::{ActionScale, Contract, DeployConfig, ObsKind, ObsTerm, TensorNames};
 pub use controller::{PolicyController, PolicyOptions, HOLD_POLICY_STEPS};
-pub use io::PolicyIo;
+pub use io::{within_horizon, PolicyIo};
 pub use network::{Network, TensorInfo, TESTED_OPERATORS};
 
 /// Errors of the policy runner.

@@ -370,3 +370,86 @@ fn the_target_error_term_is_the_target_seen_from_the_ee_in_the_base_frame() {
     assert!(!contract.history_terms.iter().any(|k| k.uses_command()), "{:?}", contract.history_terms);
     assert_eq!(contract.obs_dim, 93 + 6);
 }
+
+#[test]
+fn a_target_beyond_the_command_horizon_is_observed_on_its_bearing_at_the_horizon() {
+    let robot = Robot::wqm().unwrap();
+    let model = &robot.model;
+    let mut config = Contract::seed_default(&robot).unwrap().config;
+    config.observation = [ObsKind::Command, ObsKind::EeTargetError]
+        .into_iter()
+        .map(|name| ObsTerm { name, dim: None, scale: 1.0, clip: f64::INFINITY })
+        .collect();
+    config.history_length = 0;
+    let unlimited = Contract::resolve(config.clone(), &robot).unwrap();
+    config.command_horizon_m = Some(1.5);
+    let limited = Contract::resolve(config.clone(), &robot).unwrap();
+
+    // Base at (1, 2, 0.5) yawed by +90 degrees: world x is base -y, world y is base +x.
+    let mut q = robot.pose_q("stand").unwrap();
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    q[0] = 1.0;
+    q[1] = 2.0;
+    q[2] = 0.5;
+    q[5] = h;
+    q[6] = h;
+    let v = DVector::zeros(model.nv());
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
+    let mut data = Data::new(model);
+    forward_kinematics(model, &mut data, &q).unwrap();
+    update_frame_placements(model, &mut data);
+    let ee = data.o_m_f[robot.ids.ee_frame];
+    let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.4).into_inner();
+    let observe = |contract: &Contract, target: Vector3<f64>| {
+        let mut io = PolicyIo::new(&robot, contract.clone());
+        io.assemble(&m, &EeCommand { world_from_target: SE3::new(turn, target), eps_ref: 1.0 }, true);
+        io.observation().to_vec()
+    };
+    let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5);
+
+    // 3 m along world x and 4 m along world y (5 m away), 0.8 m high: seen at 1.5 m on the
+    // same bearing, at its own height, with its own orientation.
+    let far = Vector3::new(4.0, 6.0, 0.8);
+    let o = observe(&limited, far);
+    let seen = Vector3::new(1.0 + 0.9, 2.0 + 1.2, 0.8);
+    let expected_pos = [1.2, -0.9, 0.3];
+    for k in 0..3 {
+        assert!((o[9 + k] as f64 - expected_pos[k]).abs() < 1e-6, "command position [{k}] = {}, expected {}", o[9 + k], expected_pos[k]);
+    }
+    let o_free = observe(&unlimited, far);
+    assert!(close(&o[..9], &o_free[..9]), "the orientation is the target's own");
+    assert!((o_free[9] - 4.0).abs() < 1e-6 && (o_free[10] + 3.0).abs() < 1e-6, "without a horizon: {:?}", &o_free[9..12]);
+    // The target error term sees the same point, from the EE.
+    let base_rt = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2).into_inner().transpose();
+    let err = base_rt * (seen - ee.translation);
+    for k in 0..3 {
+        assert!((o[12 + k] as f64 - err[k]).abs() < 1e-5, "target error [{k}] = {}, expected {}", o[12 + k], err[k]);
+    }
+    assert!(close(&o[15..18], &o_free[15..18]), "the rotation error is the target's own");
+
+    // Within the horizon nothing changes, to the bit.
+    let near = Vector3::new(1.3, 3.1, 0.9);
+    assert_eq!(observe(&limited, near), observe(&unlimited, near));
+    assert_eq!(within_horizon(&near, &Vector3::new(1.0, 2.0, 0.5), Some(1.5)), near);
+    assert_eq!(within_horizon(&far, &Vector3::new(1.0, 2.0, 0.5), None), far);
+
+    // A horizon that is not a positive distance is refused by name.
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        config.command_horizon_m = Some(bad);
+        let err = Contract::resolve(config.clone(), &robot).unwrap_err().to_string();
+        assert!(err.contains("command_horizon_m") && err.contains("positive distance"), "{err}");
+    }
+    // It is read from the deploy file, and from an ONNX's metadata entries; absent, it is none.
+    let text = reversed_toml(&robot).replace("decimation = 4", "decimation = 4\ncommand_horizon_m = 2.0");
+    assert_eq!(Contract::from_toml(&text, "deploy.toml", &robot).unwrap().config.command_horizon_m, Some(2.0));
+    assert_eq!(Contract::from_toml(&reversed_toml(&robot), "deploy.toml", &robot).unwrap().config.command_horizon_m, None);
+    let mut metadata = std::collections::BTreeMap::new();
+    for line in text.lines().filter(|l| l.starts_with("decimation") || l.starts_with("joint_names") || l.starts_with("default_joint_pos") || l.starts_with("kp") || l.starts_with("kd") || l.starts_with("command_horizon_m")) {
+        let (k, v) = line.split_once(" = ").unwrap();
+        metadata.insert(k.to_string(), v.to_string());
+    }
+    metadata.insert("action_scale".to_string(), "{ leg = 0.25, arm = 0.5, wheel = 10.0 }".to_string());
+    metadata.insert("observation".to_string(), "[{ name = \"command\" }]".to_string());
+    let from_metadata = Contract::from_metadata(&metadata, &robot).unwrap().unwrap();
+    assert_eq!(from_metadata.config.command_horizon_m, Some(2.0));
+}

@@ -52,6 +52,10 @@ pub struct TrainSettings {
     /// confusion). On the bundled recipe it left the training loss where it was
     /// (`models/policies/README.md`).
     pub observation_remove: Vec<wqm_policy::ObsKind>,
+    /// The deploy contract's command horizon, m (default none; `DeployConfig::command_horizon_m`):
+    /// targets farther than this horizontally from the trunk are observed at this distance on
+    /// the bearing to them, in training as in deployment.
+    pub command_horizon_m: Option<f64>,
     /// Policy steps per environment per iteration (default 24, rsl_rl's `num_steps_per_env`).
     pub steps_per_env: usize,
     /// Iterations (default 500).
@@ -102,6 +106,7 @@ impl Default for TrainSettings {
             kd_scale: 1.0,
             observation_extra: Vec::new(),
             observation_remove: Vec::new(),
+            command_horizon_m: None,
             steps_per_env: 24,
             iterations: 500,
             checkpoint_every: 50,
@@ -424,6 +429,7 @@ impl Trainer {
         }
         if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty()
             || !settings.observation_remove.is_empty()
+            || settings.command_horizon_m.is_some()
         {
             let mut c = contract.config.clone();
             for &name in &settings.observation_remove {
@@ -443,6 +449,7 @@ impl Trainer {
                 c.observation.push(wqm_policy::ObsTerm { name, dim: None, scale: 1.0, clip: f64::INFINITY });
             }
             c.decimation = settings.decimation;
+            c.command_horizon_m = settings.command_horizon_m;
             // Legs and arm only: the wheels' damper is their velocity servo.
             for k in (0..c.kp.len()).filter(|&k| !contract.is_wheel[k]) {
                 c.kp[k] *= settings.kp_scale;

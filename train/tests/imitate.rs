@@ -175,6 +175,19 @@ fn an_observation_term_can_be_taken_out_of_the_contract() {
 }
 
 #[test]
+fn the_command_horizon_reaches_the_training_contract_and_the_exported_deploy_file() {
+    let robot = Robot::wqm().unwrap();
+    let mut t = Trainer::new(&robot, TrainSettings { command_horizon_m: Some(1.5), ..small(0) }).unwrap();
+    assert_eq!(t.contract().config.command_horizon_m, Some(1.5));
+    let deploy = t.export().unwrap().deploy;
+    let back = wqm_policy::Contract::from_toml(&deploy, "exported deploy.toml", &robot).unwrap();
+    assert_eq!(back.config.command_horizon_m, Some(1.5), "{deploy}");
+    assert_eq!(Trainer::new(&robot, small(0)).unwrap().contract().config.command_horizon_m, None);
+    let e = Trainer::new(&robot, TrainSettings { command_horizon_m: Some(-1.0), ..small(0) }).unwrap_err().to_string();
+    assert!(e.contains("command_horizon_m"), "{e}");
+}
+
+#[test]
 fn the_tilt_limit_ends_imitation_episodes_as_failures() {
     let robot = Robot::wqm().unwrap();
     // The tilt agrees with the base orientation's rotation matrix, on a moving robot.
