@@ -1,6 +1,7 @@
 //! Inference of the seed-sized student actor (125-512-256-128-22, Elu) at batch 1 with tract,
 //! and the rest of a policy call: observation assembly (93 terms + a history frame, with the
-//! forward kinematics they need) and the PD of all 22 joints; one step of the RFM reward
+//! forward kinematics they need), also behind a command horizon with a target beyond it, and the
+//! PD of all 22 joints; one step of the RFM reward
 //! (22 joints, 6 arm joints), without and with the hold factor.
 //! Run: `cargo bench -p wqm-policy --bench policy_step`; `tools/bench_onnx.py` puts the inference
 //! median next to onnxruntime's on the same file.
@@ -30,6 +31,19 @@ fn benches(c: &mut Criterion) {
             ctrl.assemble(&m, &command, true);
             ctrl.assemble(&m, &command, false);
             black_box(ctrl.observation()[0])
+        })
+    });
+    // The same with a command horizon and a target beyond it (the carrot on the bearing).
+    let mut contract = Contract::seed_default(&robot).expect("contract");
+    contract.config.command_horizon_m = Some(1.5);
+    let student = Network::load(format!("{dir}/seed_student.onnx")).expect("fixture");
+    let mut far_ctrl = PolicyController::new("rfm", &robot, contract, student, None).expect("controller");
+    let far = EeCommand { world_from_target: SE3::new(nalgebra::Matrix3::identity(), nalgebra::Vector3::new(4.0, 3.0, 0.6)), eps_ref: 9.0 };
+    c.bench_function("observation_assembly_horizon", |b| {
+        b.iter(|| {
+            far_ctrl.assemble(&m, &far, true);
+            far_ctrl.assemble(&m, &far, false);
+            black_box(far_ctrl.observation()[0])
         })
     });
     // Between policy steps a call is the PD alone (9 of 10 calls at decimation 10): measured
