@@ -107,8 +107,12 @@ fn the_formulation_stages_allocate_nothing() {
 fn a_weighted_tick_allocates_only_inside_its_clarabel_solve() {
     let (robot, q, v, command) = setup();
     let contact = [true; 4];
-    // One bare solve of the weighted problem, as the controller builds it.
-    let s = WbcSettings::default();
+    // One bare solve of the weighted problem, as the controller builds it. The solver's time
+    // limit is lifted: this test counts allocations, and a debug build on a loaded machine can
+    // pass the default 20 ms and end a solve early (the status asserted below would then say
+    // so, not the allocations).
+    let mut s = WbcSettings::default();
+    s.solver.time_limit_s = 10.0;
     let st = Structure::new(&robot);
     let phys = QpLayout::new(robot.model.nv(), 4, 0);
     let mut rows = TaskRows::new(&robot, &st, &phys);
@@ -131,7 +135,7 @@ fn a_weighted_tick_allocates_only_inside_its_clarabel_solve() {
     wqp.qp.solve().unwrap();
     let per_solve = allocations() - before;
 
-    let mut ctrl = WbcController::new(&robot, Mode::Weighted, WbcSettings::default()).unwrap();
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, s.clone()).unwrap();
     let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
     ctrl.reset(&m);
     let mut tau = vec![0.0; 22];
@@ -149,7 +153,7 @@ fn a_weighted_tick_allocates_only_inside_its_clarabel_solve() {
     eprintln!("allocations: {per_solve} per Clarabel solve, {per_tick} per weighted tick");
     assert_eq!(per_tick, per_solve as f64, "the tick allocates outside the solver");
 
-    let mut hqp = WbcController::new(&robot, Mode::Hierarchical, WbcSettings::default()).unwrap();
+    let mut hqp = WbcController::new(&robot, Mode::Hierarchical, s.clone()).unwrap();
     hqp.reset(&m);
     for k in 0..5 {
         let m = Measurement { t_s: 0.002 * k as f64, q: &q, v: &v, wheel_contact: &contact };
