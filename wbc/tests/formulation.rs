@@ -105,8 +105,19 @@ fn the_wheel_spin_column_carries_the_longitudinal_motion() {
     }
 }
 
+/// Default settings without the solver's 20 ms wall-time limit (1 s instead), for tests that
+/// assert a solved tick: a debug build on a loaded machine can pass 20 ms.
+fn untimed() -> WbcSettings {
+    let mut s = WbcSettings::default();
+    s.solver.time_limit_s = 1.0;
+    s
+}
+
 /// One tick at `state` toward a target 7 cm from the EE: the controller, torques and status.
-fn any_tick(mode: Mode, settings: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, ControlStatus) {
+/// The solver's wall-time limit is lifted to 1 s, so that the outcome never depends on how
+/// loaded the machine is (the iteration limit still bounds every solve).
+fn any_tick(mode: Mode, mut settings: WbcSettings, eps_ref: f64) -> (WbcController, Vec<f64>, ControlStatus) {
+    settings.solver.time_limit_s = 1.0;
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
     let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
@@ -303,7 +314,8 @@ fn the_com_task_rows_are_the_centre_of_mass_acceleration_from_finite_differences
 
 /// One tick with a target 3 m behind whose gripper points backward: the plan turns half a
 /// revolution (the wheels slide where the controller skid-steers).
-fn half_turn_tick(mode: Mode, settings: WbcSettings) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+fn half_turn_tick(mode: Mode, mut settings: WbcSettings) -> (Robot, WbcController, Vec<f64>, DVector<f64>, DVector<f64>) {
+    settings.solver.time_limit_s = 1.0;
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
     let mut ctrl = WbcController::new(&robot, mode, settings).unwrap();
@@ -673,7 +685,7 @@ fn an_unreachable_target_far_away_still_gives_finite_torques_in_limits() {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
     for mode in [Mode::Weighted, Mode::Hierarchical] {
-        let mut ctrl = WbcController::new(&robot, mode, WbcSettings::default()).unwrap();
+        let mut ctrl = WbcController::new(&robot, mode, untimed()).unwrap();
         let contact = [true; 4];
         let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
         ctrl.reset(&m);
@@ -692,7 +704,7 @@ fn an_unreachable_target_far_away_still_gives_finite_torques_in_limits() {
 fn a_wheel_out_of_contact_carries_no_force() {
     let robot = Robot::wqm().unwrap();
     let (q, v) = state(&robot);
-    let mut ctrl = WbcController::new(&robot, Mode::Weighted, WbcSettings::default()).unwrap();
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, untimed()).unwrap();
     let contact = [true, true, false, true];
     let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
     ctrl.reset(&m);
@@ -713,6 +725,7 @@ fn wheel_placement_rows(rotating_target: bool, v_base: [f64; 6]) -> (nalgebra::D
     let mut v = DVector::zeros(robot.model.nv());
     v.rows_mut(0, 6).copy_from_slice(&v_base);
     let mut settings = WbcSettings::default();
+    settings.solver.time_limit_s = 1.0;
     settings.wheel_placement.rotating_target = rotating_target;
     let mut ctrl = WbcController::new(&robot, Mode::Weighted, settings).unwrap();
     let contact = [true; 4];
