@@ -177,7 +177,7 @@ fn an_observation_term_can_be_taken_out_of_the_contract() {
 #[test]
 fn the_command_horizon_reaches_the_training_contract_and_the_exported_deploy_file() {
     let robot = Robot::wqm().unwrap();
-    let mut t = Trainer::new(&robot, TrainSettings { command_horizon_m: Some(1.5), ..small(0) }).unwrap();
+    let t = Trainer::new(&robot, TrainSettings { command_horizon_m: Some(1.5), ..small(0) }).unwrap();
     assert_eq!(t.contract().config.command_horizon_m, Some(1.5));
     let deploy = t.export().unwrap().deploy;
     let back = wqm_policy::Contract::from_toml(&deploy, "exported deploy.toml", &robot).unwrap();
