@@ -319,6 +319,18 @@ fn latency_delays_the_new_targets_by_the_given_physics_steps() {
     assert_eq!(late_torques[3], prompt_torques[0]);
 }
 
+/// The stand pose with the base at (1, 2, 0.5), yawed by +90 degrees.
+fn yawed_stand(robot: &Robot) -> DVector<f64> {
+    let mut q = robot.pose_q("stand").unwrap();
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    q[0] = 1.0;
+    q[1] = 2.0;
+    q[2] = 0.5;
+    q[5] = h;
+    q[6] = h;
+    q
+}
+
 #[test]
 fn the_target_error_term_is_the_target_seen_from_the_ee_in_the_base_frame() {
     let robot = Robot::wqm().unwrap();
@@ -331,13 +343,7 @@ fn the_target_error_term_is_the_target_seen_from_the_ee_in_the_base_frame() {
     let mut io = PolicyIo::new(&robot, contract);
 
     // Base at (1, 2, 0.5) yawed by +90 degrees, arm out of its default pose.
-    let mut q = robot.pose_q("stand").unwrap();
-    let h = std::f64::consts::FRAC_1_SQRT_2;
-    q[0] = 1.0;
-    q[1] = 2.0;
-    q[2] = 0.5;
-    q[5] = h;
-    q[6] = h;
+    let mut q = yawed_stand(&robot);
     q[model.joint("arm_j1").unwrap().idx_q] = 0.4;
     q[model.joint("arm_j5").unwrap().idx_q] = -0.3;
     let v = DVector::zeros(model.nv());
@@ -386,13 +392,7 @@ fn a_target_beyond_the_command_horizon_is_observed_on_its_bearing_at_the_horizon
     let limited = Contract::resolve(config.clone(), &robot).unwrap();
 
     // Base at (1, 2, 0.5) yawed by +90 degrees: world x is base -y, world y is base +x.
-    let mut q = robot.pose_q("stand").unwrap();
-    let h = std::f64::consts::FRAC_1_SQRT_2;
-    q[0] = 1.0;
-    q[1] = 2.0;
-    q[2] = 0.5;
-    q[5] = h;
-    q[6] = h;
+    let q = yawed_stand(&robot);
     let v = DVector::zeros(model.nv());
     let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &[true; 4] };
     let mut data = Data::new(model);
