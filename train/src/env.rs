@@ -68,6 +68,13 @@ pub struct EnvSettings {
     pub sim: SimSettings,
     /// Horizontal distance of the target from the trunk, m (default 0.3 to 1.2).
     pub target_distance_m: Range,
+    /// Share of `reach` episodes whose target is drawn at `far_target_distance_m` instead of
+    /// `target_distance_m` (default 0: none, and no draw is spent on it, so the episodes of a
+    /// recipe without it are unchanged). Far targets are the loco-mani cycle's: the policy
+    /// drives to them, then reaches (with a `command_horizon_m` in its contract).
+    pub far_target_fraction: f64,
+    /// Horizontal distance of the far targets, m (default 2 to 5: the `loco_mani` scenario's).
+    pub far_target_distance_m: Range,
     /// Target height above the ground, m (default 0.2 to 0.9).
     pub target_height_m: Range,
     /// Bearing of the target from the robot's heading, rad (default -pi to pi: all around).
@@ -123,6 +130,8 @@ impl Default for EnvSettings {
             episode_s: 10.0,
             sim: SimSettings::default(),
             target_distance_m: [0.3, 1.2],
+            far_target_fraction: 0.0,
+            far_target_distance_m: [2.0, 5.0],
             target_height_m: [0.2, 0.9],
             target_bearing_rad: [-std::f64::consts::PI, std::f64::consts::PI],
             target_rotation_rad: 0.5,
@@ -166,6 +175,7 @@ impl EnvSettings {
     pub fn validate(&self, robot: &Robot) -> Result<(), String> {
         let ranges = [
             ("target_distance_m", self.target_distance_m),
+            ("far_target_distance_m", self.far_target_distance_m),
             ("target_height_m", self.target_height_m),
             ("target_bearing_rad", self.target_bearing_rad),
             ("eps_speed", self.eps_speed),
@@ -191,6 +201,9 @@ impl EnvSettings {
         }
         if !(self.termination_penalty <= 0.0 && self.termination_penalty.is_finite()) {
             return Err(format!("termination_penalty = {}: expected a finite value <= 0 (it is added on a failure)", self.termination_penalty));
+        }
+        if !(0.0..=1.0).contains(&self.far_target_fraction) {
+            return Err(format!("far_target_fraction = {}: expected a share of the episodes in [0, 1]", self.far_target_fraction));
         }
         if !(self.target_rotation_rad >= 0.0 && self.target_rotation_rad.is_finite()) {
             return Err(format!("target_rotation_rad = {}: expected a finite angle >= 0", self.target_rotation_rad));
@@ -503,7 +516,8 @@ impl Env {
         self.target = match s.task {
             Task::Reach => {
                 let bearing = draw(rng, s.target_bearing_rad);
-                let dist = draw(rng, s.target_distance_m);
+                let far = s.far_target_fraction > 0.0 && rng.random::<f64>() < s.far_target_fraction;
+                let dist = draw(rng, if far { s.far_target_distance_m } else { s.target_distance_m });
                 let height = draw(rng, s.target_height_m);
                 let base = self.data.o_m_f[self.robot.ids.base_frame];
                 let p = Vector3::new(base.translation.x + dist * bearing.cos(), base.translation.y + dist * bearing.sin(), height);

@@ -364,3 +364,39 @@ fn a_critic_warm_up_trains_the_critic_alone_then_ppo_moves_the_actor() {
     let e = Trainer::new(&robot, TrainSettings { ppo, ..small(Task::Reach, 6) }).unwrap_err().to_string();
     assert!(e.contains("ppo.min_learning_rate = 0.001"), "{e}");
 }
+
+/// Far targets (the loco-mani cycle's): `far_target_fraction` of the episodes draw their target
+/// at `far_target_distance_m`, the rest at `target_distance_m`; a share outside [0, 1] is
+/// refused by name.
+#[test]
+fn a_share_of_the_episodes_draws_its_target_at_the_far_distances() {
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let mut data = wqm_models::Data::new(&robot.model);
+    wqm_models::forward_kinematics(&robot.model, &mut data, &q).unwrap();
+    wqm_models::update_frame_placements(&robot.model, &mut data);
+    let base = data.o_m_f[robot.ids.base_frame].translation;
+    let distances = |fraction: f64| {
+        let settings = EnvSettings { target_distance_m: [0.5, 0.6], far_target_fraction: fraction, far_target_distance_m: [3.0, 4.0], ..EnvSettings::nominal(Task::Reach) };
+        let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 7).unwrap();
+        (0..200)
+            .map(|_| {
+                env.reset().unwrap();
+                let p = env.target().translation;
+                (p.x - base.x).hypot(p.y - base.y)
+            })
+            .collect::<Vec<f64>>()
+    };
+    for (fraction, lo, hi) in [(0.0, 0, 0), (1.0, 200, 200), (0.5, 80, 120)] {
+        let d = distances(fraction);
+        let far = d.iter().filter(|&&d| (3.0 - 1e-9..=4.0 + 1e-9).contains(&d)).count();
+        let near = d.iter().filter(|&&d| (0.5 - 1e-9..=0.6 + 1e-9).contains(&d)).count();
+        assert_eq!(far + near, 200, "fraction {fraction}: every target in one of the two ranges");
+        assert!((lo..=hi).contains(&far), "fraction {fraction}: {far} of 200 far, expected {lo} to {hi}");
+    }
+    for fraction in [1.5, -0.1, f64::NAN] {
+        let settings = EnvSettings { far_target_fraction: fraction, ..EnvSettings::default() };
+        let err = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), settings, 1).unwrap_err();
+        assert!(err.contains("far_target_fraction") && err.contains("[0, 1]"), "{err}");
+    }
+}
