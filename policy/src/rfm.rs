@@ -10,7 +10,8 @@
 //!   `r_cb = min(e_cb, 20)` ([`cumulative_error`], [`r_cb`]);
 //! - reference `eps_ref = max(eps_0 - v t, 0)` (`wqm_models::EpsRefSchedule`) and phase
 //!   `D(x; mu, l) = 1 / (1 + exp(-5 (x - mu) / l))` with `mu = l = 2 l_a` (`wqm_models::PhaseVariable`);
-//! - displacement `e_ref = max(|eps_ref - eps| - gamma, 0)`, `r_dw = exp(-e_ref / sigma_s)` ([`r_dw`]);
+//! - displacement `e_ref = max(|eps_ref - eps| - gamma, 0)`, `r_dw = exp(-e_ref / sigma_s)` ([`r_dw`];
+//!   its scale may be set apart from `r_eo`'s: [`RfmSettings::dw_sigma`]);
 //! - potential-based shaping (Jeon et al. 2023, after Ng et al. 1999)
 //!   `r_pb = gamma_pb Phi(s') - Phi(s)` with `Phi = -eps` ([`r_pb`]);
 //! - groups `r_mani = reg_m + reg_m (r*_ep + r_ep r*_eo) + r_pb - r_cb + r_ac`,
@@ -253,6 +254,11 @@ pub struct RfmSettings {
     pub hold_velocity_sq: Option<f64>,
     /// Distance scale of the hold factor's gate `exp(-d_p / hold_sigma_m)`, m (default 0.05).
     pub hold_sigma_m: f64,
+    /// Scale of the displacement in `r_dw = exp(-e_ref / dw_sigma)`, SE(3) units (default none:
+    /// `sigma_s`, as the seed writes it). With `sigma_s = 0.5` a policy that lags the reference
+    /// by 2 units beyond the release earns `e^-4` of it; a wider scale keeps paying the pace
+    /// of the approach while `D = 1`.
+    pub dw_sigma: Option<f64>,
     /// Basic-term weights (the seed's table).
     pub basic: BasicWeights,
     /// Fusion or ablation (default the RFM).
@@ -278,6 +284,7 @@ impl Default for RfmSettings {
             reg_tilt_sq: 0.05,
             hold_velocity_sq: None,
             hold_sigma_m: 0.05,
+            dw_sigma: None,
             basic: BasicWeights::default(),
             fusion: Fusion::Rfm,
         }
@@ -298,6 +305,7 @@ impl RfmSettings {
             ("reg_tilt_sq", self.reg_tilt_sq),
             ("hold_sigma_m", self.hold_sigma_m),
             ("hold_velocity_sq", self.hold_velocity_sq.unwrap_or(1.0)),
+            ("dw_sigma", self.dw_sigma.unwrap_or(1.0)),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -451,7 +459,7 @@ impl Rfm {
         t.r_pb = self.eps_previous.map_or(0.0, |e| r_pb(e, t.eps, s.potential_gamma));
         self.eps_previous = Some(t.eps);
         t.r_ac = f64::from(u8::from(x.all_wheels_contact));
-        t.r_dw = r_dw(x.eps_ref, t.eps, s.release_gamma, s.sigma_s);
+        t.r_dw = r_dw(x.eps_ref, t.eps, s.release_gamma, s.dw_sigma.unwrap_or(s.sigma_s));
         t.r_sa = x.arm_q.iter().zip(x.arm_q_static).map(|(q, q0)| (q - q0).abs()).sum();
         t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s) * regularisation_hold(x.d_p, x.base_linear_velocity_xy_sq, s);
         t.reg_loco = regularisation_loco(x.projected_gravity_xy_sq, s);

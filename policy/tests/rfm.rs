@@ -214,3 +214,22 @@ fn the_hold_factor_charges_trunk_motion_near_the_target_only_and_is_off_by_defau
     let e = Rfm::new(RfmSettings { hold_sigma_m: 0.0, ..s }, 0.65).unwrap_err();
     assert!(e.contains("hold_sigma_m"), "{e}");
 }
+
+#[test]
+fn the_displacement_scale_is_sigma_s_unless_set_and_refused_when_not_positive() {
+    let tau = [1.0, 2.0];
+    // eps = 2 d_p = 0.6 against eps_ref 3: a lag of 2.4, 2.1 beyond the release of 0.3.
+    let x = input(0.3, 3.0, None, &tau);
+    let seed = Rfm::new(RfmSettings::default(), 0.65).unwrap().step(&x);
+    assert!(close(seed.r_dw, (-2.1f64 / 0.5).exp()), "{}", seed.r_dw);
+    let s: RfmSettings = toml::from_str("dw_sigma = 2.0\n").unwrap();
+    assert_eq!(s.dw_sigma, Some(2.0));
+    let wide = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
+    assert!(close(wide.r_dw, (-2.1f64 / 2.0).exp()), "{}", wide.r_dw);
+    assert!(wide.r_loco > seed.r_loco, "the lagging step earns more of the locomotion group");
+    assert_eq!(wide.r_eo, seed.r_eo, "r_eo keeps sigma_s");
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = RfmSettings { dw_sigma: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("dw_sigma"), "{e}");
+    }
+}
