@@ -256,8 +256,9 @@ pub struct RfmSettings {
     pub hold_sigma_m: f64,
     /// Scale of the displacement in `r_dw = exp(-e_ref / dw_sigma)`, SE(3) units (default none:
     /// `sigma_s`, as the seed writes it). With `sigma_s = 0.5` a policy that lags the reference
-    /// by 2 units beyond the release earns `e^-4` of it; a wider scale keeps paying the pace
-    /// of the approach while `D = 1`.
+    /// by 2 units beyond the release earns `e^-4` of it; a wider scale pays more at any lag and
+    /// keeps a slope there (tried on far targets, it did not make the loco phase faster:
+    /// `models/policies/README.md`).
     pub dw_sigma: Option<f64>,
     /// Basic-term weights (the seed's table).
     pub basic: BasicWeights,
