@@ -6,7 +6,10 @@
 //! `WHEEL_GAIN`, `WHEEL_SPEED`: the wheels' kinematic labels; `SKID_LABELS=1`: the sliding wheels'
 //! labels from the expert's skid-steering speed references; `HEIGHT_MAX`: the highest target, m;
 //! `WHEEL_BIAS`, `LEG_BIAS`: the standard deviation of a per-episode action offset of the wheels,
-//! and of the legs and arm, in action units).
+//! and of the legs and arm, in action units; `FAR`: the share of targets drawn at the far distances
+//! of `loco_mani`, `EPISODE_S`: the episode length, s; `WHEEL_YAW`: the wheels' reference labels'
+//! largest yaw rate, rad/s (default 0.5); `MAX_TILT`: the imitation's tilt limit, rad).
+//! Each episode's line names the failure that ended it; the last lines count them.
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
 
@@ -39,6 +42,15 @@ fn main() -> anyhow::Result<()> {
     if let Some(v) = std::env::var("SPEED_MAX").ok().and_then(|s| s.parse().ok()) {
         settings.eps_speed[1] = v;
     }
+    // FAR: `far_target_fraction`; EPISODE_S: `episode_s`.
+    let env_number = |name: &str| std::env::var(name).ok().map(|s| s.parse::<f64>()).transpose();
+    if let Some(f) = env_number("FAR")? {
+        settings.far_target_fraction = f;
+    }
+    if let Some(t) = env_number("EPISODE_S")? {
+        settings.episode_s = t;
+    }
+    let max_tilt = env_number("MAX_TILT")?.unwrap_or(std::f64::consts::PI);
     let mut env = Env::new(&robot, contract.clone(), settings, 7).map_err(anyhow::Error::msg)?;
     // REFERENCE=feedback: the trunk reference from the current state only (what a policy can
     // imitate); EXPERT=hqp: the hierarchical QP.
@@ -69,7 +81,7 @@ fn main() -> anyhow::Result<()> {
     let speed = std::env::var("WHEEL_SPEED").ok().map_or(Ok(0.5), |s| s.parse::<f64>())?;
     match std::env::var("WHEELS").as_deref() {
         Ok("stance") => expert = expert.with_wheel_stance(&robot, &contract, scale("WHEEL_GAIN"), speed)?,
-        Ok("reference") => expert = expert.with_wheel_reference(&robot, &contract, speed, 0.5)?,
+        Ok("reference") => expert = expert.with_wheel_reference(&robot, &contract, speed, env_number("WHEEL_YAW")?.unwrap_or(0.5))?,
         Ok(other) => anyhow::bail!("WHEELS={other}: expected stance or reference"),
         Err(_) => {}
     }
@@ -104,6 +116,7 @@ fn main() -> anyhow::Result<()> {
     let mut successes = 0;
     // The EE error one step before each episode that was not a failure ended (m, rad).
     let mut end_errors = Vec::new();
+    let mut reasons = std::collections::BTreeMap::new();
     while done < episodes {
         let target = env.target();
         let (d_p, d_theta) = env.ee_error();
@@ -111,7 +124,13 @@ fn main() -> anyhow::Result<()> {
         for (x, b) in a.iter_mut().zip(&bias) {
             *x += b;
         }
-        let out = env.step(&a).map_err(anyhow::Error::msg)?;
+        let mut out = env.step(&a).map_err(anyhow::Error::msg)?;
+        // The imitation's tilt limit ends the episode as a failure (`imitation.max_tilt_rad`).
+        let mut tilted = false;
+        if out.episode.is_none() && env.trunk_tilt_rad() > max_tilt {
+            out.episode = Some(env.abort_episode().map_err(anyhow::Error::msg)?);
+            tilted = true;
+        }
         if !ok {
             eprint!("!");
         }
@@ -122,15 +141,23 @@ fn main() -> anyhow::Result<()> {
             if !e.failed {
                 end_errors.push((d_p, d_theta));
             }
+            let reason = match (e.failure, tilted) {
+                (Some(f), _) => format!("{f:?}"),
+                (None, true) => "TiltLimit".to_string(),
+                (None, false) if e.failed => "NonFinite".to_string(),
+                (None, false) => "-".to_string(),
+            };
             println!(
-                "episode {done}: failed {} success {} length {} target ({:.2}, {:.2}, {:.2}) end error {d_p:.3} m {d_theta:.3} rad",
+                "episode {done}: failed {} ({reason}) success {} length {} target ({:.2}, {:.2}, {:.2}) end error {d_p:.3} m {d_theta:.3} rad",
                 e.failed, e.success, e.length, target.translation.x, target.translation.y, target.translation.z
             );
+            *reasons.entry(reason).or_insert(0usize) += 1;
             expert.reset(&env);
             bias = draw(&mut rng);
         }
     }
     println!("decimation {dec}: {fails}/{episodes} failed, {successes}/{episodes} at the target");
+    println!("how the episodes ended: {reasons:?}");
     let n = end_errors.len().max(1) as f64;
     let (p, r) = end_errors.iter().fold((0.0, 0.0), |(p, r), (a, b)| (p + a, r + b));
     println!("mean end error of the {} episodes not failed: {:.3} m {:.3} rad", end_errors.len(), p / n, r / n);

@@ -236,6 +236,9 @@ pub struct EpisodeInfo {
     pub length: usize,
     /// Ended by a failure condition (not the time limit).
     pub failed: bool,
+    /// Which of the seed's failure conditions ended it (none at the time limit, and none when
+    /// a non-finite reward or [`Env::abort_episode`] ended it).
+    pub failure: Option<wqm_sim::Failure>,
     /// Within `success_position_m` and `success_angle_rad` of the target at the end (reach;
     /// the seed's 5 cm and 0.1 rad by default), or within 0.05 rad per arm joint (arm pose).
     pub success: bool,
@@ -652,6 +655,7 @@ impl Env {
         if terminal || timeout {
             let mut info = std::mem::take(&mut self.info);
             info.failed = terminal;
+            info.failure = failure;
             info.success = !terminal
                 && match self.settings.task {
                     Task::Reach => d_p < self.settings.success_position_m && d_theta < self.settings.success_angle_rad,

@@ -212,7 +212,7 @@ fn the_tilt_limit_ends_imitation_episodes_as_failures() {
     assert!(seen > 1e-4, "the trunk tilted ({seen} rad)");
     // An aborted episode is a failure, and the next one starts from the stand pose.
     let info = env.abort_episode().unwrap();
-    assert!(info.failed && !info.success, "{info:?}");
+    assert!(info.failed && !info.success && info.failure.is_none(), "an abort is a failure with no seed condition: {info:?}");
     assert!(env.trunk_tilt_rad() < 1e-6, "a fresh episode stands upright ({})", env.trunk_tilt_rad());
 
     // A limit no state keeps: every episode ends after one step, as a failure.

@@ -255,6 +255,7 @@ fn positive_rewards_and_the_termination_penalty_shape_the_same_falling_episode()
     };
     let (plain, plain_episode) = run(false, 0.0);
     assert!(plain_episode.failed, "the test's action must make the robot fall: {plain_episode:?}");
+    assert!(plain_episode.failure.is_some(), "a fall names the failure condition that ended it: {plain_episode:?}");
     assert!(plain.iter().any(|(r, _)| *r < 0.0), "some raw rewards are negative: {plain:?}");
     let (clipped, clipped_episode) = run(true, -50.0);
     assert_eq!(clipped.len(), plain.len(), "the same episode");
@@ -328,6 +329,7 @@ fn a_successful_episode_promotes_the_terrain_level() {
     let mut env = Env::new(&robot, wqm_train::actor_contract(&robot).unwrap(), strict, 4).unwrap();
     let e = run_episode(&mut env, &zero);
     assert!(!e.success && !e.failed && env.level() == 0, "{e:?}");
+    assert_eq!(e.failure, None, "an episode that ran to its time limit names no failure");
 }
 
 #[test]
