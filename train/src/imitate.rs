@@ -223,6 +223,12 @@ pub struct ImitationSettings {
     /// With a positive `wheel_stance_yaw_gain`: the yaw error from which the trunk only turns,
     /// rad (default 0.5, the WBC's `drive.max_yaw_error_rad`).
     pub wheel_stance_turn_first_rad: f64,
+    /// With `wheel_labels = "reference"`: while the expert's phase variable D is above this
+    /// value (its locomotion phase, the target far), the wheels keep the torque labels
+    /// (default none: the reference labels at every D). Through the policy's PD the reference
+    /// labels fail most episodes toward far targets, the torque labels far fewer; near the
+    /// target the reference labels stop the trunk rolling on.
+    pub wheel_torque_above_d: Option<f64>,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -264,6 +270,7 @@ impl Default for ImitationSettings {
             wheel_stance_yaw_gain: 0.0,
             wheel_stance_max_yaw_rate_rad_s: 0.5,
             wheel_stance_turn_first_rad: 0.5,
+            wheel_torque_above_d: None,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -325,6 +332,11 @@ impl ImitationSettings {
         }
         if !(self.wheel_stance_turn_first_rad > 0.0 && self.wheel_stance_turn_first_rad.is_finite()) {
             return Err(format!("imitation.wheel_stance_turn_first_rad = {}: expected a positive angle, rad", self.wheel_stance_turn_first_rad));
+        }
+        if let Some(d) = self.wheel_torque_above_d {
+            if !(0.0..=1.0).contains(&d) {
+                return Err(format!("imitation.wheel_torque_above_d = {d}: expected a phase variable in [0, 1]"));
+            }
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
             return Err(format!("imitation.action_noise = {}: expected a standard deviation of 0 or more (action units)", self.action_noise));
@@ -482,6 +494,8 @@ pub struct Expert {
     wheel_stance: Option<WheelStanceLabels>,
     /// The wheels' labels follow the expert's trunk reference (`wheel_labels = "reference"`).
     wheel_reference: bool,
+    /// Above this D the reference labels give way to the torque labels (`wheel_torque_above_d`).
+    wheel_torque_above_d: Option<f64>,
     /// With `wheel_skid_labels`: per wheel (the robot's wheel order), the contract's action
     /// index and the joint's velocity index.
     skid_wheels: Option<Vec<(usize, usize)>>,
@@ -810,7 +824,7 @@ impl Expert {
             ExpertKind::Hqp => Mode::Hierarchical,
         };
         let wbc = WbcController::new(robot, mode, settings)?;
-        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false, skid_wheels: None })
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false, wheel_torque_above_d: None, skid_wheels: None })
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
@@ -858,8 +872,17 @@ impl Expert {
                 let turn = (settings.wheel_stance_yaw_gain, settings.wheel_stance_max_yaw_rate_rad_s, settings.wheel_stance_turn_first_rad);
                 Ok(Self { wheel_stance: Some(labels.with_turn(turn.0, turn.1, turn.2)), ..expert })
             }
-            WheelLabels::Reference => expert.with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s),
+            WheelLabels::Reference => Ok(expert
+                .with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s)?
+                .with_wheel_torque_above_d(settings.wheel_torque_above_d)),
         }
+    }
+
+    /// The same expert with the torque labels for the wheels while its D is above `d` (with the
+    /// reference labels, `wheel_torque_above_d`; none: the reference labels at every D).
+    pub fn with_wheel_torque_above_d(mut self, d: Option<f64>) -> Self {
+        self.wheel_torque_above_d = d;
+        self
     }
 
     /// The same expert with the sliding wheels' labels from its skid-steering speed references
@@ -895,7 +918,7 @@ impl Expert {
     /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
     /// whether the expert solved (a fallback still gives a label: its fallback torques).
     pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
-        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference, skid_wheels } = self;
+        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference, wheel_torque_above_d, skid_wheels } = self;
         env.with_measurement(|m, command| {
             let status = wbc.control(m, command, tau);
             let model = &env.robot().model;
@@ -934,6 +957,7 @@ impl Expert {
                     }
                     true
                 }
+                Some(_) if *wheel_reference && wheel_torque_above_d.is_some_and(|x| d > x) => true,
                 Some(ws) if *wheel_reference => ws.blend_reference(env.robot(), contract, m, &wbc.status().trunk_reference, &wbc.settings().drive, out),
                 Some(ws) => ws.blend(env.robot(), contract, m, target, d, out),
                 None => true,
