@@ -9,7 +9,8 @@
 //! and of the legs and arm, in action units; `FAR`: the share of targets drawn at the far distances
 //! of `loco_mani`, `EPISODE_S`: the episode length, s; `WHEEL_YAW`: the wheels' reference labels'
 //! largest yaw rate, rad/s (default 0.5), `WHEEL_TORQUE_ABOVE_D`: their torque labels above this
-//! D (`imitation.wheel_torque_above_d`); `MAX_TILT`: the imitation's tilt limit, rad).
+//! D (`imitation.wheel_torque_above_d`), `WHEEL_TORQUE_BEYOND_M`: beyond this distance of the
+//! target (`imitation.wheel_torque_beyond_m`); `MAX_TILT`: the imitation's tilt limit, rad).
 //! Each episode's line names the failure that ended it; the last lines count them.
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
@@ -83,7 +84,7 @@ fn main() -> anyhow::Result<()> {
     match std::env::var("WHEELS").as_deref() {
         Ok("stance") => expert = expert.with_wheel_stance(&robot, &contract, scale("WHEEL_GAIN"), speed)?,
         Ok("reference") => {
-            expert = expert.with_wheel_reference(&robot, &contract, speed, env_number("WHEEL_YAW")?.unwrap_or(0.5))?.with_wheel_torque_above_d(env_number("WHEEL_TORQUE_ABOVE_D")?)
+            expert = expert.with_wheel_reference(&robot, &contract, speed, env_number("WHEEL_YAW")?.unwrap_or(0.5))?.with_wheel_torque_above_d(env_number("WHEEL_TORQUE_ABOVE_D")?).with_wheel_torque_beyond_m(env_number("WHEEL_TORQUE_BEYOND_M")?)
         }
         Ok(other) => anyhow::bail!("WHEELS={other}: expected stance or reference"),
         Err(_) => {}

@@ -229,6 +229,11 @@ pub struct ImitationSettings {
     /// labels fail most episodes toward far targets, the torque labels far fewer; near the
     /// target the reference labels stop the trunk rolling on.
     pub wheel_torque_above_d: Option<f64>,
+    /// With `wheel_labels = "reference"`: while the target is farther than this from the base
+    /// horizontally, m, the wheels keep the torque labels (default none), as with
+    /// `wheel_torque_above_d` but on the distance itself, which does not run ahead of the robot
+    /// as `eps_ref` (and so D) can.
+    pub wheel_torque_beyond_m: Option<f64>,
     /// The expert's settings (`[imitation.expert_wbc]`, the WBC's TOML; default the WBC's
     /// defaults). `drive.reference = "feedback"` makes the expert a function of what the policy
     /// observes (see `wqm_wbc::TrunkReference`).
@@ -271,6 +276,7 @@ impl Default for ImitationSettings {
             wheel_stance_max_yaw_rate_rad_s: 0.5,
             wheel_stance_turn_first_rad: 0.5,
             wheel_torque_above_d: None,
+            wheel_torque_beyond_m: None,
             expert_wbc: WbcSettings::default(),
         }
     }
@@ -336,6 +342,11 @@ impl ImitationSettings {
         if let Some(d) = self.wheel_torque_above_d {
             if !(0.0..=1.0).contains(&d) {
                 return Err(format!("imitation.wheel_torque_above_d = {d}: expected a phase variable in [0, 1]"));
+            }
+        }
+        if let Some(r) = self.wheel_torque_beyond_m {
+            if !(r >= 0.0 && r.is_finite()) {
+                return Err(format!("imitation.wheel_torque_beyond_m = {r}: expected a distance of 0 or more, m"));
             }
         }
         if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
@@ -496,6 +507,8 @@ pub struct Expert {
     wheel_reference: bool,
     /// Above this D the reference labels give way to the torque labels (`wheel_torque_above_d`).
     wheel_torque_above_d: Option<f64>,
+    /// Beyond this horizontal distance of the target, m, the same (`wheel_torque_beyond_m`).
+    wheel_torque_beyond_m: Option<f64>,
     /// With `wheel_skid_labels`: per wheel (the robot's wheel order), the contract's action
     /// index and the joint's velocity index.
     skid_wheels: Option<Vec<(usize, usize)>>,
@@ -824,7 +837,7 @@ impl Expert {
             ExpertKind::Hqp => Mode::Hierarchical,
         };
         let wbc = WbcController::new(robot, mode, settings)?;
-        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false, wheel_torque_above_d: None, skid_wheels: None })
+        Ok(Self { tau: vec![0.0; robot.model.joints().len()], wbc, lookahead, arm_ik: None, wheel_stance: None, wheel_reference: false, wheel_torque_above_d: None, wheel_torque_beyond_m: None, skid_wheels: None })
     }
 
     /// The same expert with the arm's labels from [`ArmIkLabels`] (`arm_labels = "ik"`).
@@ -874,7 +887,8 @@ impl Expert {
             }
             WheelLabels::Reference => Ok(expert
                 .with_wheel_reference(robot, contract, settings.wheel_stance_max_speed_mps, settings.wheel_stance_max_yaw_rate_rad_s)?
-                .with_wheel_torque_above_d(settings.wheel_torque_above_d)),
+                .with_wheel_torque_above_d(settings.wheel_torque_above_d)
+                .with_wheel_torque_beyond_m(settings.wheel_torque_beyond_m)),
         }
     }
 
@@ -882,6 +896,13 @@ impl Expert {
     /// reference labels, `wheel_torque_above_d`; none: the reference labels at every D).
     pub fn with_wheel_torque_above_d(mut self, d: Option<f64>) -> Self {
         self.wheel_torque_above_d = d;
+        self
+    }
+
+    /// The same expert with the torque labels for the wheels while the target is farther than
+    /// `r` m from the base horizontally (with the reference labels, `wheel_torque_beyond_m`).
+    pub fn with_wheel_torque_beyond_m(mut self, r: Option<f64>) -> Self {
+        self.wheel_torque_beyond_m = r;
         self
     }
 
@@ -918,7 +939,7 @@ impl Expert {
     /// joint order, into `out`) whose PD gives them (see the module documentation). Returns
     /// whether the expert solved (a fallback still gives a label: its fallback torques).
     pub fn label(&mut self, env: &Env, contract: &Contract, period_s: f64, out: &mut [f32]) -> bool {
-        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference, wheel_torque_above_d, skid_wheels } = self;
+        let Self { wbc, tau, lookahead, arm_ik, wheel_stance, wheel_reference, wheel_torque_above_d, wheel_torque_beyond_m, skid_wheels } = self;
         env.with_measurement(|m, command| {
             let status = wbc.control(m, command, tau);
             let model = &env.robot().model;
@@ -940,6 +961,8 @@ impl Expert {
             }
             let d = wbc.status().phase_d;
             let target = &command.world_from_target;
+            // The target's horizontal distance from the base (the free flyer's position).
+            let far = (target.translation.x - m.q[0]).hypot(target.translation.y - m.q[1]);
             let arm = arm_ik.as_mut().is_none_or(|ik| ik.blend(env.robot(), contract, m.q, target, d, out));
             // While the expert skid-steers, its wheels slide: their speeds are not the trunk's
             // rolling speeds, so the kinematic labels do not apply; with the skid labels a
@@ -957,7 +980,7 @@ impl Expert {
                     }
                     true
                 }
-                Some(_) if *wheel_reference && wheel_torque_above_d.is_some_and(|x| d > x) => true,
+                Some(_) if *wheel_reference && (wheel_torque_above_d.is_some_and(|x| d > x) || wheel_torque_beyond_m.is_some_and(|r| far > r)) => true,
                 Some(ws) if *wheel_reference => ws.blend_reference(env.robot(), contract, m, &wbc.status().trunk_reference, &wbc.settings().drive, out),
                 Some(ws) => ws.blend(env.robot(), contract, m, target, d, out),
                 None => true,

@@ -844,19 +844,27 @@ fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_expe
     assert!(wheels.iter().any(|&k| (with_ref[k] - torque[k]).abs() > 1e-3), "the reference labels differ from the torque labels");
     // Above `wheel_torque_above_d` the wheels keep the torque labels: at 0 (every D) the whole
     // label is the torque label, at 1 (no D) the reference label.
-    let switched = |above: f64| {
-        let s = ImitationSettings { wheel_labels: WheelLabels::Reference, wheel_torque_above_d: Some(above), ..ImitationSettings::default() };
+    let switched_by = |above: Option<f64>, beyond: Option<f64>| {
+        let s = ImitationSettings { wheel_labels: WheelLabels::Reference, wheel_torque_above_d: above, wheel_torque_beyond_m: beyond, ..ImitationSettings::default() };
         let mut expert = Expert::new(&robot, wqm_train::imitate::ExpertKind::Wqp, rolling.clone(), false).unwrap().with_labels(&robot, &contract, &s).unwrap();
         expert.reset(&env);
         let mut label = vec![0.0f32; n];
         assert!(expert.label(&env, &contract, 0.02, &mut label));
         label
     };
-    assert_eq!(switched(0.0), torque, "above D = 0 the torque labels");
-    assert_eq!(switched(1.0), with_ref, "no D is above 1: the reference labels");
+    assert_eq!(switched_by(Some(0.0), None), torque, "above D = 0 the torque labels");
+    assert_eq!(switched_by(Some(1.0), None), with_ref, "no D is above 1: the reference labels");
     for bad in [-0.1, 1.5, f64::NAN] {
         let e = ImitationSettings { wheel_torque_above_d: Some(bad), ..ImitationSettings::default() }.validate().unwrap_err();
         assert!(e.contains("wheel_torque_above_d"), "{e}");
+    }
+    // The same on the target's horizontal distance (`wheel_torque_beyond_m`): every target is
+    // beyond 0 m, none beyond 100 m.
+    assert_eq!(switched_by(None, Some(0.0)), torque, "beyond 0 m the torque labels");
+    assert_eq!(switched_by(None, Some(100.0)), with_ref, "within 100 m the reference labels");
+    for bad in [-0.1, f64::INFINITY, f64::NAN] {
+        let e = ImitationSettings { wheel_torque_beyond_m: Some(bad), ..ImitationSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("wheel_torque_beyond_m"), "{e}");
     }
     // Locomotion (D = 1): the torque labels; D = 1/2: halfway between the two.
     assert_eq!(label_for(standoff + 0.1, 1.0), torque_labels);
