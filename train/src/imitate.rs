@@ -339,6 +339,12 @@ impl ImitationSettings {
         if !(self.wheel_stance_turn_first_rad > 0.0 && self.wheel_stance_turn_first_rad.is_finite()) {
             return Err(format!("imitation.wheel_stance_turn_first_rad = {}: expected a positive angle, rad", self.wheel_stance_turn_first_rad));
         }
+        if (self.wheel_torque_above_d.is_some() || self.wheel_torque_beyond_m.is_some()) && self.wheel_labels != WheelLabels::Reference {
+            return Err(format!(
+                "imitation.wheel_torque_above_d / wheel_torque_beyond_m: set with wheel_labels = \"{}\"; expected wheel_labels = \"reference\" (the switches choose between the reference and the torque labels)",
+                format!("{:?}", self.wheel_labels).to_lowercase()
+            ));
+        }
         if let Some(d) = self.wheel_torque_above_d {
             if !(0.0..=1.0).contains(&d) {
                 return Err(format!("imitation.wheel_torque_above_d = {d}: expected a phase variable in [0, 1]"));

@@ -854,16 +854,23 @@ fn the_kinematic_wheel_labels_roll_the_trunk_toward_the_stance_or_along_the_expe
     };
     assert_eq!(switched_by(Some(0.0), None), torque, "above D = 0 the torque labels");
     assert_eq!(switched_by(Some(1.0), None), with_ref, "no D is above 1: the reference labels");
+    let reference = ImitationSettings { wheel_labels: WheelLabels::Reference, ..ImitationSettings::default() };
     for bad in [-0.1, 1.5, f64::NAN] {
-        let e = ImitationSettings { wheel_torque_above_d: Some(bad), ..ImitationSettings::default() }.validate().unwrap_err();
+        let e = ImitationSettings { wheel_torque_above_d: Some(bad), ..reference.clone() }.validate().unwrap_err();
         assert!(e.contains("wheel_torque_above_d"), "{e}");
     }
+    // A switch without the reference labels would do nothing: refused, naming what it needs.
+    let e = ImitationSettings { wheel_torque_above_d: Some(0.5), ..ImitationSettings::default() }.validate().unwrap_err();
+    assert!(e.contains("wheel_torque_above_d") && e.contains("reference"), "{e}");
+    let e = ImitationSettings { wheel_torque_beyond_m: Some(1.0), wheel_labels: WheelLabels::Stance, ..ImitationSettings::default() }.validate().unwrap_err();
+    assert!(e.contains("wheel_torque_beyond_m") && e.contains("reference"), "{e}");
+    assert!(ImitationSettings { wheel_torque_above_d: Some(0.5), wheel_torque_beyond_m: Some(1.0), ..reference.clone() }.validate().is_ok());
     // The same on the target's horizontal distance (`wheel_torque_beyond_m`): every target is
     // beyond 0 m, none beyond 100 m.
     assert_eq!(switched_by(None, Some(0.0)), torque, "beyond 0 m the torque labels");
     assert_eq!(switched_by(None, Some(100.0)), with_ref, "within 100 m the reference labels");
     for bad in [-0.1, f64::INFINITY, f64::NAN] {
-        let e = ImitationSettings { wheel_torque_beyond_m: Some(bad), ..ImitationSettings::default() }.validate().unwrap_err();
+        let e = ImitationSettings { wheel_torque_beyond_m: Some(bad), ..reference.clone() }.validate().unwrap_err();
         assert!(e.contains("wheel_torque_beyond_m"), "{e}");
     }
     // Locomotion (D = 1): the torque labels; D = 1/2: halfway between the two.
