@@ -88,9 +88,19 @@ fn benches(c: &mut Criterion) {
     for (name, settings) in [
         ("rfm_step", RfmSettings::default()),
         ("rfm_step_hold", RfmSettings { hold_velocity_sq: Some(0.01), ..RfmSettings::default() }),
+        ("rfm_step_pace", RfmSettings { pace_weight: 1.0, ..RfmSettings::default() }),
     ] {
         let mut rfm = Rfm::new(settings, 0.65).expect("settings");
-        c.bench_function(name, |b| b.iter(|| black_box(rfm.step(black_box(&input)).total)));
+        // The reference moves from step to step (a sawtooth over 100 steps), so that the pace
+        // term is computed, not skipped as at rest.
+        let mut k = 0u32;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                k = (k + 1) % 100;
+                let x = RfmInput { eps_ref: 3.0 - 0.01 * f64::from(k), ..input };
+                black_box(rfm.step(black_box(&x)).total)
+            })
+        });
     }
 }
 

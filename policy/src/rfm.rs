@@ -18,6 +18,7 @@
 //!   `r_loco = reg_l + reg_l r_dw - w_sa r_sa`, and the basic terms of the seed's table
 //!   ([`r_mani`], [`r_loco`], [`BasicTerms`]);
 //! - fusion `r_t = (1 - D) r_mani + D r_loco + r_basic` ([`fuse`]);
+//! - our pace term of the locomotion group, off by default ([`r_pace`], [`RfmSettings::pace_weight`]);
 //! - our hold factor of the manipulation regularisation, off by default ([`regularisation_hold`]).
 //!
 //! What the seed leaves open is a setting here with the choice documented on its field
@@ -68,6 +69,25 @@ pub fn r_cb(e_cb: f64, clip: f64) -> f64 {
 pub fn r_dw(eps_ref: f64, eps: f64, gamma: f64, sigma_s: f64) -> f64 {
     let e = ((eps_ref - eps).abs() - gamma).max(0.0);
     (-e / sigma_s).exp()
+}
+
+/// Pace of the locomotion phase: the share `p = (eps_prev - eps) / (eps_ref_prev - eps_ref)` of the
+/// reference's progress that this step made, paid as `r_pace = exp(-(1 - p)^2 / sigma^2)`; 0 while
+/// the reference does not move (at or before its first step, and once `eps_ref = 0`). It does not
+/// depend on the lag: a policy behind the reference still earns it for closing at the
+/// reference's rate, where `r_dw` pays nothing beyond the release.
+pub fn r_pace(eps_previous: f64, eps: f64, eps_ref_previous: f64, eps_ref: f64, sigma: f64) -> f64 {
+    let step = eps_ref_previous - eps_ref;
+    if !(step > 0.0) {
+        return 0.0;
+    }
+    let p = (eps_previous - eps) / step;
+    let r = (-(1.0 - p).powi(2) / (sigma * sigma)).exp();
+    if r.is_finite() {
+        r
+    } else {
+        0.0
+    }
 }
 
 /// Potential-based shaping with `Phi(s) = -eps(s)`: `gamma_pb Phi(s') - Phi(s)`.
@@ -260,6 +280,14 @@ pub struct RfmSettings {
     /// keeps a slope there (tried on far targets, it did not make the loco phase faster:
     /// `models/policies/README.md`).
     pub dw_sigma: Option<f64>,
+    /// Weight of our pace term in the locomotion group, `r_loco = reg_l + reg_l r_dw +
+    /// pace_weight reg_l r_pace - w_sa r_sa` ([`r_pace`]; default 0: the seed's group). The
+    /// seed's terms pay nothing for the approach of a policy that lags the reference beyond the
+    /// release, and the tracking terms that do are seconds away, past PPO's horizon.
+    pub pace_weight: f64,
+    /// Width `sigma` of the pace term in shares of the reference's progress (default 0.5: half
+    /// the reference's rate, or one and a half times it, earns `e^-1`).
+    pub pace_sigma: f64,
     /// Basic-term weights (the seed's table).
     pub basic: BasicWeights,
     /// Fusion or ablation (default the RFM).
@@ -286,6 +314,8 @@ impl Default for RfmSettings {
             hold_velocity_sq: None,
             hold_sigma_m: 0.05,
             dw_sigma: None,
+            pace_weight: 0.0,
+            pace_sigma: 0.5,
             basic: BasicWeights::default(),
             fusion: Fusion::Rfm,
         }
@@ -307,6 +337,7 @@ impl RfmSettings {
             ("hold_sigma_m", self.hold_sigma_m),
             ("hold_velocity_sq", self.hold_velocity_sq.unwrap_or(1.0)),
             ("dw_sigma", self.dw_sigma.unwrap_or(1.0)),
+            ("pace_sigma", self.pace_sigma),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -316,7 +347,7 @@ impl RfmSettings {
         if !(self.micro_m.is_finite() && self.micro_m > 1.0) {
             return Err(format!("rfm.micro_m = {}: expected M > 1 (the seed's micro enhancement)", self.micro_m));
         }
-        for (name, v) in [("release_gamma", self.release_gamma), ("a1", self.a1), ("a2", self.a2), ("static_arm_weight", self.static_arm_weight)] {
+        for (name, v) in [("release_gamma", self.release_gamma), ("a1", self.a1), ("a2", self.a2), ("static_arm_weight", self.static_arm_weight), ("pace_weight", self.pace_weight)] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("rfm.{name} = {v}: expected a finite value >= 0"));
             }
@@ -390,6 +421,8 @@ pub struct RfmTerms {
     pub r_ac: f64,
     /// `r_dw`.
     pub r_dw: f64,
+    /// `r_pace` (computed whatever its weight).
+    pub r_pace: f64,
     /// `r_sa = sum |q - q_sa|` over the arm.
     pub r_sa: f64,
     /// Manipulation regularisation.
@@ -415,6 +448,7 @@ pub struct Rfm {
     phase: PhaseVariable,
     e_cb: f64,
     eps_previous: Option<f64>,
+    eps_ref_previous: Option<f64>,
     actions: [Vec<f64>; 2],
     actions_seen: usize,
     tau_previous: Vec<f64>,
@@ -425,7 +459,7 @@ impl Rfm {
     pub fn new(settings: RfmSettings, arm_span_m: f64) -> Result<Self, String> {
         settings.validate()?;
         let phase = PhaseVariable { mu: settings.mu_arm_spans * arm_span_m, l: settings.l_arm_spans * arm_span_m };
-        Ok(Self { settings, phase, e_cb: 0.0, eps_previous: None, actions: [Vec::new(), Vec::new()], actions_seen: 0, tau_previous: Vec::new() })
+        Ok(Self { settings, phase, e_cb: 0.0, eps_previous: None, eps_ref_previous: None, actions: [Vec::new(), Vec::new()], actions_seen: 0, tau_previous: Vec::new() })
     }
 
     /// The settings.
@@ -437,6 +471,7 @@ impl Rfm {
     pub fn reset(&mut self) {
         self.e_cb = 0.0;
         self.eps_previous = None;
+        self.eps_ref_previous = None;
         self.actions_seen = 0;
         self.tau_previous.clear();
     }
@@ -458,7 +493,12 @@ impl Rfm {
         t.e_cb = self.e_cb;
         t.r_cb = r_cb(self.e_cb, s.cumulative_clip);
         t.r_pb = self.eps_previous.map_or(0.0, |e| r_pb(e, t.eps, s.potential_gamma));
+        t.r_pace = match (self.eps_previous, self.eps_ref_previous) {
+            (Some(e), Some(r)) => r_pace(e, t.eps, r, x.eps_ref, s.pace_sigma),
+            _ => 0.0,
+        };
         self.eps_previous = Some(t.eps);
+        self.eps_ref_previous = Some(x.eps_ref);
         t.r_ac = f64::from(u8::from(x.all_wheels_contact));
         t.r_dw = r_dw(x.eps_ref, t.eps, s.release_gamma, s.dw_sigma.unwrap_or(s.sigma_s));
         t.r_sa = x.arm_q.iter().zip(x.arm_q_static).map(|(q, q0)| (q - q0).abs()).sum();
@@ -490,7 +530,7 @@ impl Rfm {
         t.r_basic = t.basic.weighted(&s.basic);
 
         let (mani, loco) = (t.reg_mani, t.reg_loco);
-        t.r_loco = r_loco(loco, t.r_dw, s.static_arm_weight, t.r_sa);
+        t.r_loco = r_loco(loco, t.r_dw, s.static_arm_weight, t.r_sa) + s.pace_weight * loco * t.r_pace;
         t.r_mani = match &s.fusion {
             Fusion::Rfm | Fusion::NoLocoManiFusion { .. } => r_mani(mani, t.r_ep_star, t.r_ep, t.r_eo_star, t.r_pb, t.r_cb, t.r_ac),
             Fusion::NoPrioritisation { weights: w } => {

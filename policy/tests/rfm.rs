@@ -233,3 +233,43 @@ fn the_displacement_scale_is_sigma_s_unless_set_and_refused_when_not_positive() 
         assert!(e.contains("dw_sigma"), "{e}");
     }
 }
+
+#[test]
+fn the_pace_term_pays_the_share_of_the_references_progress_and_is_off_by_default() {
+    // The reference falls by 0.02 and eps by 0.01: half its pace, exp(-(1 - 0.5)^2 / 0.5^2).
+    assert!(close(r_pace(2.0, 1.99, 3.0, 2.98, 0.5), (-1.0f64).exp()));
+    assert!(close(r_pace(2.0, 1.98, 3.0, 2.98, 0.5), 1.0), "at the reference's pace");
+    assert!(close(r_pace(2.0, 1.95, 3.0, 2.98, 0.5), (-(1.5f64 / 0.5).powi(2)).exp()), "rushing at 2.5 times it");
+    assert_eq!(r_pace(2.0, 1.9, 0.0, 0.0, 0.5), 0.0, "a reference at rest pays nothing");
+    let tau = [1.0, 2.0];
+    // A policy 2.4 SE(3) units behind the reference (r_dw ~ e^-4.2) that closes at its rate, 0.05 per step.
+    let run = |s: RfmSettings| {
+        let mut rfm = Rfm::new(s, 0.65).unwrap();
+        (0..3).map(|k| rfm.step(&input(1.5 - 0.025 * k as f64, 0.6 - 0.05 * k as f64, None, &tau))).collect::<Vec<_>>()
+    };
+    let seed = run(RfmSettings::default());
+    let s: RfmSettings = toml::from_str("pace_weight = 2.0\npace_sigma = 0.25\n").unwrap();
+    assert_eq!((s.pace_weight, s.pace_sigma), (2.0, 0.25));
+    let paced = run(s);
+    assert_eq!(seed[0].r_pace, 0.0, "no previous step");
+    for (a, b) in seed.iter().zip(&paced).skip(1) {
+        assert!(close(a.r_pace, 1.0) && close(b.r_pace, 1.0));
+        // Off by default: the seed's group, reg + reg r_dw - w_sa r_sa.
+        assert!(close(a.r_loco, r_loco(a.reg_loco, a.r_dw, 0.15, a.r_sa)));
+        assert!(close(b.r_loco, a.r_loco + 2.0 * b.reg_loco), "{} {}", b.r_loco, a.r_loco);
+        assert_eq!(a.r_mani, b.r_mani, "the manipulation group is untouched");
+    }
+    // A new episode starts without a previous step.
+    let mut rfm = Rfm::new(RfmSettings { pace_weight: 1.0, ..RfmSettings::default() }, 0.65).unwrap();
+    rfm.step(&input(1.5, 3.0, None, &tau));
+    rfm.reset();
+    assert_eq!(rfm.step(&input(1.4, 2.9, None, &tau)).r_pace, 0.0);
+    for (field, s) in [
+        ("pace_weight", RfmSettings { pace_weight: -1.0, ..RfmSettings::default() }),
+        ("pace_weight", RfmSettings { pace_weight: f64::NAN, ..RfmSettings::default() }),
+        ("pace_sigma", RfmSettings { pace_sigma: 0.0, ..RfmSettings::default() }),
+    ] {
+        let e = s.validate().unwrap_err();
+        assert!(e.contains(field), "{e}");
+    }
+}
