@@ -78,7 +78,7 @@ pub fn r_dw(eps_ref: f64, eps: f64, gamma: f64, sigma_s: f64) -> f64 {
 /// reference's rate, where `r_dw` pays nothing beyond the release.
 pub fn r_pace(eps_previous: f64, eps: f64, eps_ref_previous: f64, eps_ref: f64, sigma: f64) -> f64 {
     let step = eps_ref_previous - eps_ref;
-    if !(step > 0.0) {
+    if step.is_nan() || step <= 0.0 {
         return 0.0;
     }
     let p = (eps_previous - eps) / step;
