@@ -288,6 +288,10 @@ pub struct RfmSettings {
     /// Width `sigma` of the pace term in shares of the reference's progress (default 0.5: half
     /// the reference's rate, or one and a half times it, earns `e^-1`).
     pub pace_sigma: f64,
+    /// The pace term in place of the group's `reg_l` alone, `r_loco = pace_weight reg_l r_pace +
+    /// reg_l r_dw - w_sa r_sa` (default false: beside it). An upright robot is then paid in the
+    /// loco phase only as it keeps the reference's pace.
+    pub pace_in_place: bool,
     /// Basic-term weights (the seed's table).
     pub basic: BasicWeights,
     /// Fusion or ablation (default the RFM).
@@ -316,6 +320,7 @@ impl Default for RfmSettings {
             dw_sigma: None,
             pace_weight: 0.0,
             pace_sigma: 0.5,
+            pace_in_place: false,
             basic: BasicWeights::default(),
             fusion: Fusion::Rfm,
         }
@@ -531,6 +536,9 @@ impl Rfm {
 
         let (mani, loco) = (t.reg_mani, t.reg_loco);
         t.r_loco = r_loco(loco, t.r_dw, s.static_arm_weight, t.r_sa) + s.pace_weight * loco * t.r_pace;
+        if s.pace_in_place {
+            t.r_loco -= loco;
+        }
         t.r_mani = match &s.fusion {
             Fusion::Rfm | Fusion::NoLocoManiFusion { .. } => r_mani(mani, t.r_ep_star, t.r_ep, t.r_eo_star, t.r_pb, t.r_cb, t.r_ac),
             Fusion::NoPrioritisation { weights: w } => {

@@ -259,6 +259,12 @@ fn the_pace_term_pays_the_share_of_the_references_progress_and_is_off_by_default
         assert!(close(b.r_loco, a.r_loco + 2.0 * b.reg_loco), "{} {}", b.r_loco, a.r_loco);
         assert_eq!(a.r_mani, b.r_mani, "the manipulation group is untouched");
     }
+    // In place of reg_l alone: the group is pace_weight reg_l r_pace + reg_l r_dw - w_sa r_sa.
+    let in_place = run(RfmSettings { pace_weight: 2.0, pace_sigma: 0.25, pace_in_place: true, ..RfmSettings::default() });
+    for (a, b) in paced.iter().zip(&in_place) {
+        assert!(close(b.r_loco, a.r_loco - a.reg_loco), "{} {}", b.r_loco, a.r_loco);
+    }
+    assert!(close(in_place[0].r_loco, in_place[0].reg_loco * in_place[0].r_dw - 0.15 * in_place[0].r_sa), "standing pays no reg_l");
     // A new episode starts without a previous step.
     let mut rfm = Rfm::new(RfmSettings { pace_weight: 1.0, ..RfmSettings::default() }, 0.65).unwrap();
     rfm.step(&input(1.5, 3.0, None, &tau));
