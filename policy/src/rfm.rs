@@ -283,7 +283,9 @@ pub struct RfmSettings {
     /// Weight of our pace term in the locomotion group, `r_loco = reg_l + reg_l r_dw +
     /// pace_weight reg_l r_pace - w_sa r_sa` ([`r_pace`]; default 0: the seed's group). The
     /// seed's terms pay nothing for the approach of a policy that lags the reference beyond the
-    /// release, and the tracking terms that do are seconds away, past PPO's horizon.
+    /// release, and the tracking terms that do are seconds away, past PPO's horizon (tried at
+    /// 1 and 3 on far targets, beside and in place of `reg_l`, it did not make the loco phase
+    /// faster: `models/policies/README.md`).
     pub pace_weight: f64,
     /// Width `sigma` of the pace term in shares of the reference's progress (default 0.5: half
     /// the reference's rate, or one and a half times it, earns `e^-1`).
