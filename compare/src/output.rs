@@ -21,6 +21,7 @@ pub const TRIAL_COLUMNS: &[&str] = &[
     "reached",
     "failure_reason",
     "failure_t_s",
+    "duration_s",
     "ee_pos_err_m",
     "ee_rot_err_rad",
     "ee_rot_err_frob",
@@ -91,6 +92,8 @@ pub struct TrialRow {
     pub summary: TrialSummary,
     /// Time of the failure, s.
     pub failure_t_s: Option<f64>,
+    /// Length of the trial, s (the scenario's `duration_s`, or longer with its `settle_s`).
+    pub duration_s: f64,
     /// Payload, kg.
     pub payload_kg: f64,
     /// Ground friction factor.
@@ -110,7 +113,7 @@ impl TrialRow {
         let mut r = String::new();
         let _ = write!(
             r,
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{}",
             self.controller,
             self.scenario,
             self.trial,
@@ -121,7 +124,8 @@ impl TrialRow {
                 .as_deref()
                 .map(clean_cell)
                 .unwrap_or_default(),
-            opt(self.failure_t_s)
+            opt(self.failure_t_s),
+            num(self.duration_s)
         );
         for x in [
             s.ee_pos_err_m,
@@ -218,6 +222,7 @@ impl TrialRow {
                 rfm_return: f("rfm_return")?,
             },
             failure_t_s: o("failure_t_s")?,
+            duration_s: f("duration_s")?,
             payload_kg: f("payload_kg")?,
             friction_factor: f("friction_factor")?,
             pushes: u("pushes")? as usize,
@@ -369,6 +374,7 @@ mod tests {
             seed: 7,
             summary: s,
             failure_t_s: (!success).then_some(1.5),
+            duration_s: 6.0 + trial as f64 / 7.0,
             payload_kg: 0.0,
             friction_factor: 1.0,
             pushes: 0,

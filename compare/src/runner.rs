@@ -419,6 +419,7 @@ pub fn run_trial(
             seed: trial.seed,
             summary: TrialMetrics::new(0.0, vec![]).finish(),
             failure_t_s: None,
+            duration_s: scenario.duration_s,
             payload_kg: trial.payload_kg,
             friction_factor: trial.friction_factor,
             pushes: trial.pushes.len(),
@@ -432,14 +433,18 @@ pub fn run_trial(
         ctrl_wall_s: 0.0,
     };
     let (_, _, nominal_xy) = stand_placements(robot)?;
-    let mut metrics = TrialMetrics::new(
-        scenario.duration_s - scenario.hold_window_s,
-        nominal_xy.clone(),
-    );
 
     let mut sim = Sim::new(robot, opts.sim.clone(), trial.terrain.clone())?;
     let q0 = robot.pose_q("stand")?;
     sim.set_state(&q0, &DVector::zeros(robot.model.nv()))?;
+    let start_ee = sim.readout().world_from_ee;
+    let mut schedule = EpsRefSchedule {
+        eps_0: se3_distance(&trial.targets.at(0.0), &start_ee),
+        speed: scenario.eps_speed,
+    };
+    let duration_s = scenario.trial_duration_s(schedule.eps_0);
+    out.row.duration_s = duration_s;
+    let mut metrics = TrialMetrics::new(duration_s - scenario.hold_window_s, nominal_xy.clone());
     for p in &trial.pushes {
         sim.add_push(*p);
     }
@@ -462,7 +467,7 @@ pub fn run_trial(
     let phase = PhaseVariable::from_arm_span(robot.spec.arm_span_m);
     let nj = robot.model.joints().len();
     let dt = sim.settings().dt_s;
-    let steps = (scenario.duration_s / dt).round() as usize;
+    let steps = (duration_s / dt).round() as usize;
     // QP controllers may run every `wbc_decimation` physics steps (torques held in between);
     // policies are called every step (their PD runs at the physics rate, their network at
     // their own decimation).
@@ -490,11 +495,6 @@ pub fn run_trial(
     };
     let mut wheel_xy = Vec::new();
     let mut segment = 0;
-    let start_ee = sim.readout().world_from_ee;
-    let mut schedule = EpsRefSchedule {
-        eps_0: se3_distance(&trial.targets.at(0.0), &start_ee),
-        speed: scenario.eps_speed,
-    };
     let mut segment_start = 0.0;
     let mut consecutive_fallbacks = 0usize;
     let mut last_reason = String::new();

@@ -50,6 +50,13 @@ pub struct Scenario {
     pub eps_speed: f64,
     /// Tracking errors are averaged over the last `hold_window_s` of a trial, s.
     pub hold_window_s: f64,
+    /// When set, a trial whose reference arrives late is lengthened: it lasts
+    /// `max(duration_s, eps_0 / eps_speed + settle_s + hold_window_s)`, so that its hold window
+    /// never starts before `settle_s` after `eps_ref` reached zero (without it, a far target's
+    /// errors would be those of a reference still on its way). Held targets only
+    /// (`fixed_points`, `random_around`); unset (the default), every trial lasts `duration_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settle_s: Option<f64>,
     /// How targets are drawn.
     pub targets: Targets,
     /// The ground (default flat).
@@ -359,6 +366,17 @@ impl Scenario {
         )
     }
 
+    /// Length of a trial whose reference starts at `eps_0`, s: `duration_s`, or longer when
+    /// `settle_s` is set and the reference arrives too late for it.
+    pub fn trial_duration_s(&self, eps_0: f64) -> f64 {
+        match self.settle_s {
+            Some(settle) if eps_0.is_finite() => self
+                .duration_s
+                .max(eps_0 / self.eps_speed + settle + self.hold_window_s),
+            _ => self.duration_s,
+        }
+    }
+
     /// The embedded TOML text of a built-in scenario.
     pub fn builtin_text(name: &str) -> Option<&'static str> {
         BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
@@ -390,6 +408,20 @@ impl Scenario {
         }
         if self.trials == 0 {
             bail!("trials = 0: expected at least 1");
+        }
+        if let Some(settle) = self.settle_s {
+            if !non_negative(settle) {
+                bail!("settle_s = {settle}: expected a finite value >= 0");
+            }
+            if !matches!(
+                self.targets,
+                Targets::FixedPoints { .. } | Targets::RandomAround { .. }
+            ) {
+                bail!(
+                    "settle_s is set, but targets.kind is not fixed_points or random_around: \
+                     only a held target lengthens its trial (remove settle_s)"
+                );
+            }
         }
         let range = |what: &str, r: [f64; 2], min: f64| -> Result<()> {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[1] >= r[0]) {
@@ -807,6 +839,32 @@ mod tests {
         }
         assert!((0.0..=1.0).contains(&t.payload_kg) && (0.6..=1.0).contains(&t.friction_factor));
         assert!(t.noise.is_active());
+    }
+
+    #[test]
+    fn settle_s_lengthens_a_trial_whose_reference_arrives_late_and_only_held_targets_take_it() {
+        let s = Scenario::load("random_around").unwrap();
+        assert_eq!(s.settle_s, Some(1.0));
+        // eps_0 = 2: the reference arrives at 4 s, the hold window (2 s) after 1 s more fits in 8 s.
+        assert_eq!(s.trial_duration_s(2.0), 8.0);
+        // eps_0 = 6: it arrives at 12 s; the trial lasts 12 + 1 + 2 s.
+        assert!((s.trial_duration_s(6.0) - 15.0).abs() < 1e-12);
+        assert_eq!(s.trial_duration_s(f64::NAN), 8.0);
+        let plain = Scenario::load("fixed_points").unwrap();
+        assert_eq!(plain.settle_s, None);
+        assert_eq!(plain.trial_duration_s(6.0), plain.duration_s);
+
+        let text = include_str!("../scenarios/random_around.toml");
+        let bad = text.replace("settle_s = 1.0", "settle_s = -1.0");
+        let err = format!("{:#}", Scenario::from_toml(&bad, "mine.toml").unwrap_err());
+        assert!(err.contains("settle_s = -1") && err.contains(">= 0"), "{err}");
+        let moving = include_str!("../scenarios/loco_mani.toml")
+            .replace("[targets]", "settle_s = 1.0\n\n[targets]");
+        let err = format!("{:#}", Scenario::from_toml(&moving, "mine.toml").unwrap_err());
+        assert!(
+            err.contains("settle_s is set") && err.contains("fixed_points or random_around"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -282,6 +282,48 @@ fn the_files_have_the_documented_columns_and_trials_follow_from_steps() {
 }
 
 #[test]
+fn a_trial_whose_reference_arrives_late_is_lengthened_so_its_hold_window_follows_the_arrival() {
+    let dir = tmp("settle");
+    // 1 s trials, hold window 0.5 s, reference at 1/s, settle 0.3 s: a trial whose eps_0
+    // exceeds 0.2 lasts eps_0 + 0.8 s.
+    let text = include_str!("../scenarios/fixed_points.toml")
+        .replace("duration_s = 6.0", "duration_s = 1.0")
+        .replace("hold_window_s = 2.0", "hold_window_s = 0.5\nsettle_s = 0.3")
+        .replace("eps_speed = 0.5", "eps_speed = 1.0")
+        .replace("name = \"fixed_points\"", "name = \"settling_points\"");
+    let scenario = dir.join("settle.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let out = dir.join("out");
+    compare(&out, &scenario.display().to_string(), &["--controllers", "wqp", "--trials", "3"]);
+    let (th, trials) = table(&read(&out, "trials.csv"));
+    let (sh, steps) = table(&read(&out, "steps.csv"));
+    let num = |r: &[String], c: usize| -> f64 { r[c].parse().unwrap_or_else(|_| panic!("'{}'", r[c])) };
+    let mut lengthened = 0;
+    for t in &trials {
+        let trial = &t[col(&th, "trial")];
+        let rows: Vec<&Vec<String>> = steps.iter().filter(|r| &r[col(&sh, "trial")] == trial).collect();
+        let duration = num(t, col(&th, "duration_s"));
+        // The first row is logged after 10 steps of 2 ms; its command was computed at 18 ms.
+        let eps_0 = num(rows[0], col(&sh, "eps_ref")) + 0.018;
+        let expected = (eps_0 + 0.3 + 0.5).max(1.0);
+        assert!((duration - expected).abs() < 1e-9, "trial {trial}: duration_s {duration}, expected {expected}");
+        lengthened += usize::from(duration > 1.0);
+        // Steps of 2 ms to the end, a row every 10.
+        assert_eq!(rows.len(), (duration / 0.002).round() as usize / 10, "trial {trial}: rows to the end");
+        let window: Vec<_> = rows.iter().filter(|r| num(r, col(&sh, "t_s")) >= duration - 0.5 - 1e-9).collect();
+        assert!(!window.is_empty());
+        for r in &window {
+            assert_eq!(num(r, col(&sh, "eps_ref")), 0.0, "trial {trial}: the reference arrived before the window");
+        }
+        let mean = window.iter().map(|r| num(r, col(&sh, "ee_pos_err_m"))).sum::<f64>() / window.len() as f64;
+        let d_p = num(t, col(&th, "ee_pos_err_m"));
+        assert!((d_p - mean).abs() <= 1e-9 * (1.0 + mean), "trial {trial}: d_p {d_p}, window mean {mean}");
+    }
+    assert!(lengthened > 0, "at least one of the trials is lengthened");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn unknown_scenarios_controllers_and_files_are_named_with_the_valid_choices() {
     let (ok, _, err) = wqm(&["compare", "--scenario", "fixed_point"]);
     assert!(

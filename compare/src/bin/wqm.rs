@@ -365,9 +365,15 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Scenarios { command: ScenarioCommand::List } => {
             println!("{:<16} {:>7} {:>10}  description", "name", "trials", "duration");
+            let mut settles = false;
             for (name, _) in wqm_compare::scenario::BUILTIN {
                 let s = wqm_compare::scenario::Scenario::load(name)?;
-                println!("{:<16} {:>7} {:>8.1} s  {}", s.name, s.trials, s.duration_s, s.description);
+                let mark = if s.settle_s.is_some() { '+' } else { ' ' };
+                settles |= s.settle_s.is_some();
+                println!("{:<16} {:>7} {:>8.1} s{mark} {}", s.name, s.trials, s.duration_s, s.description);
+            }
+            if settles {
+                println!("+ at least: a trial lasts until settle_s + hold_window_s after its reference arrived (trials.csv: duration_s)");
             }
         }
         Command::Scenarios { command: ScenarioCommand::Show { name } } => {
