@@ -8,7 +8,8 @@
 //! `WHEEL_BIAS`, `LEG_BIAS`: the standard deviation of a per-episode action offset of the wheels,
 //! and of the legs and arm, in action units; `FAR`: the share of targets drawn at the far distances
 //! of `loco_mani`, `EPISODE_S`: the episode length, s; `WHEEL_YAW`: the wheels' reference labels'
-//! largest yaw rate, rad/s (default 0.5), `WHEEL_TORQUE_ABOVE_D`: their torque labels above this
+//! largest yaw rate, rad/s (default 0.5), `WHEEL_KD`: the wheels' velocity gain, N m s/rad (default
+//! the contract's 0.6), `BEARING=lo,hi`: the targets' bearing range, rad, `WHEEL_TORQUE_ABOVE_D`: their torque labels above this
 //! D (`imitation.wheel_torque_above_d`), `WHEEL_TORQUE_BEYOND_M`: beyond this distance of the
 //! target (`imitation.wheel_torque_beyond_m`); `MAX_TILT`: the imitation's tilt limit, rad).
 //! Each episode's line names the failure that ended it; the last lines count them.
@@ -32,6 +33,12 @@ fn main() -> anyhow::Result<()> {
         c.kp[k] *= kp_s;
         c.kd[k] *= kd_s;
     }
+    // WHEEL_KD: the wheels' velocity gain, N m s/rad (the contract's 0.6 by default).
+    if let Some(kd) = std::env::var("WHEEL_KD").ok().map(|s| s.parse::<f64>()).transpose()? {
+        for k in (0..c.kd.len()).filter(|&k| wheel[k]) {
+            c.kd[k] = kd;
+        }
+    }
     let contract = wqm_policy::Contract::resolve(c, &robot).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut settings = if nominal { EnvSettings::nominal(Task::Reach) } else { EnvSettings::default() };
     // DIST_MAX, SPEED_MAX: the farthest target (m) and the fastest eps_ref speed (1/s) drawn.
@@ -51,6 +58,12 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(t) = env_number("EPISODE_S")? {
         settings.episode_s = t;
+    }
+    // BEARING=lo,hi: the targets' bearing range off the start heading, rad (`target_bearing_rad`).
+    if let Ok(b) = std::env::var("BEARING") {
+        let v = b.split(',').map(|x| x.parse::<f64>()).collect::<Result<Vec<_>, _>>()?;
+        anyhow::ensure!(v.len() == 2, "BEARING={b}: expected two numbers, lo,hi in rad");
+        settings.target_bearing_rad = [v[0], v[1]];
     }
     let max_tilt = env_number("MAX_TILT")?.unwrap_or(std::f64::consts::PI);
     let mut env = Env::new(&robot, contract.clone(), settings, 7).map_err(anyhow::Error::msg)?;

@@ -287,7 +287,7 @@ pub struct WheelPlacementSettings {
     /// trunk's yaw, and the trunk's angular acceleration is left out of the task, so the trunk
     /// may turn on its legs at no cost until the position error builds up. True turns by skid
     /// steering without the trunk's yaw swinging around the wheels' (`random_around`, first 60
-    /// trials, seed 0, decimation 4, hierarchy with `skid.hierarchical`: 95.0 % success
+    /// 8 s trials, before `settle_s`, seed 0, decimation 4, hierarchy with `skid.hierarchical`: 95.0 % success
     /// against 78.3 %, d_theta 0.058 rad against 0.096 rad), but it takes away the leg twist
     /// that turns on rolling wheels: four of the closed-loop turning tests (3 m to the side for
     /// both controllers; 3 m behind and the half-turn for the hierarchy) fail with it. So it
@@ -312,7 +312,7 @@ impl Default for WheelPlacementSettings {
 /// weighted controller pitched onto its front wheels (the hind ones at their force floor) and
 /// hit the ground with the EE or the base. Measured with the weighted controller, weight 30
 /// against 0 (decimation 4, seed 0): `loco_mani` (20 trials) 80 % success against 50 %;
-/// `random_around` (200 trials) 100 % both, reached 68.5 % against 64.0 %, d_p 0.163 against
+/// `random_around` (200 trials of 8 s, before `settle_s`) 100 % both, reached 68.5 % against 64.0 %, d_p 0.163 against
 /// 0.205 m, d_theta 0.106 both, average power 208 against 164 W; the quarter turn (3 m to the
 /// side, the gripper 80 degrees off the heading) from 8 of 8 starts moved by 1 µrad against 5
 /// of 8, the half turn 8 of 8 both. Without the stand-pose offset the standing robot drifts
@@ -405,7 +405,7 @@ pub struct SkidSettings {
     /// ... and in the hierarchical controller too (default true). Measured with
     /// `hierarchy_turns = "weighted"` (the default), against the hierarchy on rolling contacts
     /// (`false`, the default before), seed 0, decimation 4: `loco_mani` (20 trials) 70 %
-    /// success against 20 % (the weighted controller: 80 %); `random_around` (200 trials)
+    /// success against 20 % (the weighted controller: 80 %); `random_around` (200 trials of 8 s, before `settle_s`)
     /// 100 % success both, 82.0 % of the targets reached against 76.0 %, d_p 0.145 m against
     /// 0.270 m, d_theta 0.099 rad against 0.338 rad, nominal deviation 0.289 m against
     /// 0.675 m, at 200 W against 17 W (the wheels slip). With `hierarchy_turns = "levels"`
@@ -555,7 +555,7 @@ pub struct HqpSettings {
     /// it weighted inside the task level (`[["trunk_posture"], ["ee_pose", "drive",
     /// "wheel_placement", "wheel_spin", "arm_stow", "posture", "contact_force", "torque"]]`,
     /// 2 QPs instead of 3 in the manipulation phase, a tick 41 % shorter) `random_around`
-    /// (200 trials, seed 0, decimation 4) reached 58.0 % of the targets against 76.0 %, with
+    /// (200 trials of 8 s, before `settle_s`, seed 0, decimation 4) reached 58.0 % of the targets against 76.0 %, with
     /// d_p 0.366 m against 0.270 m and d_theta 0.400 rad against 0.338 rad.
     /// `com` is in no level by default. Measured with skid steering in the levels
     /// (`skid.hierarchy_turns = "levels"`), on the turn to a target 3 m to the side from 8
@@ -582,7 +582,7 @@ pub struct HqpSettings {
     /// rather than give the fallback (default false). The levels below then keep the levels
     /// above the failed one at their optimum, and the physics and every limit bind as
     /// always; only the failed level's tasks are left out of the tick, and the status says
-    /// `Truncated` and names the level. Measured: on `random_around` (200 trials, seed 0,
+    /// `Truncated` and names the level. Measured: on `random_around` (200 trials of 8 s, before `settle_s`, seed 0,
     /// decimation 4) it replaced the only 2 fallback ticks and changed no metric (d_theta
     /// 0.338 against 0.339 rad); in the closed-loop half turn with skid steering it replaced
     /// 5 fallback ticks by 10 truncated ones and the robot fell at 1.8 s, where with the
@@ -596,7 +596,7 @@ pub struct HqpSettings {
     /// that is feasible (a residual of zero and no slack). Only when that second level fails
     /// are the first level and the second solved as usual. Measured on the bench's standing
     /// tick: 2 QPs and 26.4 iterations per tick instead of 3 and 36.4 (median tick -27 %); on
-    /// `random_around` (200 trials, seed 0, decimation 4) every metric as without it, with
+    /// `random_around` (200 trials of 8 s, before `settle_s`, seed 0, decimation 4) every metric as without it, with
     /// 30 % less CPU.
     pub speculative_first_level: bool,
 }
@@ -653,7 +653,7 @@ pub struct SolverSettings {
     /// A declined direct solve costs its time on top of Clarabel's (about 0.1 ms). Measured
     /// (`tick_probe`, the bench's standing tick, where nothing binds): weighted tick 164 against
     /// 647 µs median, hierarchy 262 against 1682 µs; the seed's protocol (`random_around`, 1000
-    /// trials each of hqp, wqp, rfm, seed 0, decimation 4) in 24 min 53 s instead of 48 min 59 s,
+    /// 8 s trials each of hqp, wqp, rfm, seed 0, decimation 4) in 24 min 53 s instead of 48 min 59 s,
     /// the controllers' time 1116 s instead of 3546 s, every metric within the run-to-run
     /// spread. In the closed-loop turns the direct solve is kept on 30 % (quarter turn) to 89 %
     /// (half turn) of the ticks; what binds otherwise is named in `WbcStatus::direct_declined`
