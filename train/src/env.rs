@@ -63,6 +63,13 @@ pub struct EnvSettings {
     pub task: Task,
     /// Episode time limit, s (default 10).
     pub episode_s: f64,
+    /// An episode of `reach` lasts until its reference has arrived and then this long, s, if
+    /// that is longer than `episode_s`: `max(episode_s, eps_0 / eps_speed + settle_s)` (default
+    /// none: every episode lasts `episode_s`). The training side of the scenarios' `settle_s`:
+    /// a target behind the robot starts its reference far (a half turn and the distance), and
+    /// without it an episode can end before the reference arrives; the targets ahead keep
+    /// `episode_s`.
+    pub settle_s: Option<f64>,
     /// Physics of the training worlds (default: the comparison's, 2 ms, 2 solver iterations).
     /// A coarser `dt_s` trains faster; the policy rate stays the contract's (decimation x 2 ms).
     pub sim: SimSettings,
@@ -128,6 +135,7 @@ impl Default for EnvSettings {
         Self {
             task: Task::Reach,
             episode_s: 10.0,
+            settle_s: None,
             sim: SimSettings::default(),
             target_distance_m: [0.3, 1.2],
             far_target_fraction: 0.0,
@@ -210,6 +218,11 @@ impl EnvSettings {
         }
         if !(self.episode_s > 0.0 && self.episode_s.is_finite()) {
             return Err(format!("episode_s = {}: expected a positive duration", self.episode_s));
+        }
+        if let Some(settle) = self.settle_s {
+            if !(settle >= 0.0 && settle.is_finite()) {
+                return Err(format!("settle_s = {settle}: expected a finite duration >= 0, s"));
+            }
         }
         if self.curriculum.levels == 0 || !(self.curriculum.max_amplitude_m.is_finite() && self.curriculum.max_amplitude_m >= 0.0) {
             return Err("curriculum: levels must be at least 1 and max_amplitude_m not negative".into());
@@ -309,7 +322,10 @@ pub struct Env {
     seed: u64,
     data: Data,
     decimation: usize,
+    policy_period_s: f64,
     max_steps: usize,
+    /// This episode's step limit: `max_steps`, or longer with `settle_s`.
+    episode_steps: usize,
     level: usize,
     target: SE3,
     schedule: EpsRefSchedule,
@@ -376,7 +392,9 @@ impl Env {
             seed,
             data,
             decimation,
+            policy_period_s: policy_period,
             max_steps,
+            episode_steps: max_steps,
             level: 0,
             target: SE3::identity(),
             schedule: EpsRefSchedule { eps_0: 0.0, speed: 1.0 },
@@ -433,6 +451,11 @@ impl Env {
     /// The current target in the world.
     pub fn target(&self) -> SE3 {
         self.target
+    }
+
+    /// The current episode's step limit, policy steps (`episode_s`, or longer with `settle_s`).
+    pub fn episode_steps(&self) -> usize {
+        self.episode_steps
     }
 
     /// Physics steps per policy step.
@@ -540,6 +563,13 @@ impl Env {
         };
         let e = pose_error(&self.target, &ee);
         self.schedule = EpsRefSchedule { eps_0: self.settings.rfm.a1 * e.1 + self.settings.rfm.a2 * e.0, speed: draw(&mut self.rng, self.settings.eps_speed) };
+        self.episode_steps = match (self.settings.task, self.settings.settle_s) {
+            (Task::Reach, Some(settle)) => {
+                let arrival_s = self.schedule.eps_0 / self.schedule.speed + settle;
+                self.max_steps.max((arrival_s / self.policy_period_s).ceil() as usize)
+            }
+            _ => self.max_steps,
+        };
         self.rfm.reset();
         self.io.reset();
         self.steps = 0;
@@ -650,7 +680,7 @@ impl Env {
         let reward = if failure.is_some() { reward + self.settings.termination_penalty } else { reward };
         self.info.ret += reward;
         self.info.length = self.steps;
-        let timeout = !terminal && self.steps >= self.max_steps;
+        let timeout = !terminal && self.steps >= self.episode_steps;
         let mut out = StepOutcome { reward, terminal, timeout, episode: None };
         if terminal || timeout {
             let mut info = std::mem::take(&mut self.info);

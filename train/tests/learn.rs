@@ -402,3 +402,39 @@ fn a_share_of_the_episodes_draws_its_target_at_the_far_distances() {
         assert!(err.contains("far_target_fraction") && err.contains("[0, 1]"), "{err}");
     }
 }
+
+/// `settle_s` lengthens an episode of `reach` until its reference has arrived and then
+/// `settle_s` more, `max(episode_s, eps_0 / eps_speed + settle_s)`; the episode then times out
+/// at that step, and without it at `episode_s`; a negative value is refused by name.
+#[test]
+fn settle_s_lengthens_an_episode_until_its_reference_has_arrived() {
+    let robot = Robot::wqm().unwrap();
+    let contract = wqm_train::actor_contract(&robot).unwrap();
+    let period = contract.config.decimation as f64 * 0.002;
+    let zero = vec![0.0f32; contract.joint_map.len()];
+    let settings = |episode_s: f64, speed: f64, settle_s: Option<f64>| EnvSettings { episode_s, eps_speed: [speed, speed], settle_s, ..EnvSettings::nominal(Task::Reach) };
+    // episode_s is one policy step and settle_s another: each episode is lengthened, to the
+    // step at or after the reference's arrival plus the settle time, and times out there.
+    let mut env = Env::new(&robot, contract.clone(), settings(period, 20.0, Some(period)), 5).unwrap();
+    let mut lengthened = 0;
+    for _ in 0..5 {
+        let eps_0 = env.command().eps_ref;
+        let expected = 1usize.max(((eps_0 / 20.0 + period) / period).ceil() as usize);
+        assert_eq!(env.episode_steps(), expected, "eps_0 {eps_0}");
+        lengthened += usize::from(expected > 1);
+        let episode = run_episode(&mut env, &zero);
+        assert!(!episode.failed, "{episode:?}");
+        assert_eq!(episode.length, expected, "eps_0 {eps_0}");
+    }
+    assert_eq!(lengthened, 5, "every episode outlasts its one step");
+    // Without settle_s the same episodes last episode_s.
+    let mut env = Env::new(&robot, contract.clone(), settings(period, 20.0, None), 5).unwrap();
+    assert_eq!((env.episode_steps(), run_episode(&mut env, &zero).length), (1, 1));
+    // A reference that arrives well within episode_s leaves the episode as it was.
+    let env = Env::new(&robot, contract.clone(), settings(10.0, 20.0, Some(1.0)), 5).unwrap();
+    assert_eq!(env.episode_steps(), (10.0 / period).round() as usize);
+    for bad in [-1.0, f64::NAN] {
+        let e = Env::new(&robot, contract.clone(), settings(10.0, 1.0, Some(bad)), 5).unwrap_err();
+        assert!(e.contains("settle_s") && e.contains(">= 0"), "{e}");
+    }
+}
