@@ -8,8 +8,9 @@
 //! `WHEEL_BIAS`, `LEG_BIAS`: the standard deviation of a per-episode action offset of the wheels,
 //! and of the legs and arm, in action units; `FAR`: the share of targets drawn at the far distances
 //! of `loco_mani`, `EPISODE_S`: the episode length, s; `WHEEL_YAW`: the wheels' reference labels'
-//! largest yaw rate, rad/s (default 0.5), `WHEEL_KD`: the wheels' velocity gain, N m s/rad (default
-//! the contract's 0.6), `BEARING=lo,hi`: the targets' bearing range, rad, `WHEEL_TORQUE_ABOVE_D`: their torque labels above this
+//! largest yaw rate, rad/s (default 0.5), `WHEEL_KD`: the wheels' velocity gain, N m s/rad
+//! (default the contract's 0.6), `BEARING=lo,hi`: the targets' bearing range off the start
+//! heading, rad, `WHEEL_TORQUE_ABOVE_D`: the wheels' torque labels above this
 //! D (`imitation.wheel_torque_above_d`), `WHEEL_TORQUE_BEYOND_M`: beyond this distance of the
 //! target (`imitation.wheel_torque_beyond_m`); `MAX_TILT`: the imitation's tilt limit, rad).
 //! Each episode's line names the failure that ended it; the last lines count them.
