@@ -9,10 +9,11 @@
 //! and of the legs and arm, in action units; `FAR`: the share of targets drawn at the far distances
 //! of `loco_mani`, `EPISODE_S`: the episode length, s; `WHEEL_YAW`: the wheels' reference labels'
 //! largest yaw rate, rad/s (default 0.5), `WHEEL_KD`: the wheels' velocity gain, N m s/rad
-//! (default the contract's 0.6), `BEARING=lo,hi`: the targets' bearing range off the start
-//! heading, rad, `WHEEL_TORQUE_ABOVE_D`: the wheels' torque labels above this
-//! D (`imitation.wheel_torque_above_d`), `WHEEL_TORQUE_BEYOND_M`: beyond this distance of the
-//! target (`imitation.wheel_torque_beyond_m`); `MAX_TILT`: the imitation's tilt limit, rad).
+//! (default the contract's 0.6), `LEG_KD_SCALE`: the legs' damping factor in place of `KD_SCALE`,
+//! `BEARING=lo,hi`: the targets' bearing range off the start heading, rad, `WHEEL_TORQUE_ABOVE_D`:
+//! the wheels' torque labels above this D (`imitation.wheel_torque_above_d`),
+//! `WHEEL_TORQUE_BEYOND_M`: beyond this distance of the target (`imitation.wheel_torque_beyond_m`);
+//! `MAX_TILT`: the imitation's tilt limit, rad).
 //! Each episode's line names the failure that ended it; the last lines count them.
 use wqm_train::env::{Env, EnvSettings, Task};
 use wqm_train::imitate::{Expert, ExpertKind};
@@ -33,6 +34,13 @@ fn main() -> anyhow::Result<()> {
     for k in (0..c.kp.len()).filter(|&k| !wheel[k]) {
         c.kp[k] *= kp_s;
         c.kd[k] *= kd_s;
+    }
+    // LEG_KD_SCALE: the legs' damping factor in place of KD_SCALE (the arm keeps KD_SCALE).
+    if let Some(f) = std::env::var("LEG_KD_SCALE").ok().map(|s| s.parse::<f64>()).transpose()? {
+        let base = wqm_train::trainer::actor_contract(&robot)?.config;
+        for k in (0..c.kd.len()).filter(|&k| !wheel[k] && !base.joint_names[k].starts_with("arm")) {
+            c.kd[k] = base.kd[k] * f;
+        }
     }
     // WHEEL_KD: the wheels' velocity gain, N m s/rad (the contract's 0.6 by default).
     if let Some(kd) = std::env::var("WHEEL_KD").ok().map(|s| s.parse::<f64>()).transpose()? {

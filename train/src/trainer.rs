@@ -41,6 +41,11 @@ pub struct TrainSettings {
     /// over several 2 ms physics steps the robot's damping on the light wrist links is past
     /// the explicit torque integration's stability limit, see `models/policies/README.md`).
     pub kd_scale: f64,
+    /// Factor on the robot's PD damping Kd of the legs alone, in place of `kd_scale` there
+    /// (default unset: `kd_scale` for legs and arm). The stability limit of `kd_scale` is the
+    /// wrist's; the legs' links are heavy enough for the robot's damping and more, and at a
+    /// tenth of it a leg is near undamped (`models/policies/README.md`).
+    pub leg_kd_scale: Option<f64>,
     /// Observation terms appended to the seed's (default none; `["base_lin_vel"]` gives the
     /// policy the estimated base velocity the WBC uses).
     pub observation_extra: Vec<wqm_policy::ObsKind>,
@@ -104,6 +109,7 @@ impl Default for TrainSettings {
             decimation: 10,
             kp_scale: 1.0,
             kd_scale: 1.0,
+            leg_kd_scale: None,
             observation_extra: Vec::new(),
             observation_remove: Vec::new(),
             command_horizon_m: None,
@@ -417,6 +423,9 @@ impl Trainer {
                 bail!("{name} = {x}: expected a positive factor on the robot's PD gains");
             }
         }
+        if let Some(x) = settings.leg_kd_scale.filter(|x| !(*x > 0.0 && x.is_finite())) {
+            bail!("leg_kd_scale = {x}: expected a positive factor on the robot's leg damping");
+        }
         if let Some(s) = settings.resume_std.filter(|s| !(*s > 0.0 && s.is_finite())) {
             bail!("resume_std = {s}: expected a positive action standard deviation");
         }
@@ -427,7 +436,7 @@ impl Trainer {
         if !(p.min_learning_rate > 0.0 && p.min_learning_rate <= p.learning_rate && p.learning_rate.is_finite()) {
             bail!("ppo.min_learning_rate = {}: expected a positive floor at most ppo.learning_rate ({})", p.min_learning_rate, p.learning_rate);
         }
-        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || !settings.observation_extra.is_empty()
+        if contract.config.decimation != settings.decimation || settings.kp_scale != 1.0 || settings.kd_scale != 1.0 || settings.leg_kd_scale.is_some() || !settings.observation_extra.is_empty()
             || !settings.observation_remove.is_empty()
             || settings.command_horizon_m.is_some()
         {
@@ -452,8 +461,9 @@ impl Trainer {
             c.command_horizon_m = settings.command_horizon_m;
             // Legs and arm only: the wheels' damper is their velocity servo.
             for k in (0..c.kp.len()).filter(|&k| !contract.is_wheel[k]) {
+                let leg = robot.ids.leg.contains(&contract.joint_map[k]);
                 c.kp[k] *= settings.kp_scale;
-                c.kd[k] *= settings.kd_scale;
+                c.kd[k] *= settings.leg_kd_scale.filter(|_| leg).unwrap_or(settings.kd_scale);
             }
             contract = Contract::resolve(c, robot).map_err(|e| anyhow::anyhow!("{e}"))?;
         }

@@ -54,6 +54,41 @@ fn imitation_settings_are_checked_by_name_and_beta_decays_linearly() {
     assert!(e.contains("kd_scale"), "{e}");
 }
 
+#[test]
+fn the_legs_damping_factor_sets_the_legs_alone_and_is_checked() {
+    let robot = Robot::wqm().unwrap();
+    let base = small(0);
+    let scaled = TrainSettings { kp_scale: 0.5, kd_scale: 0.1, ..base.clone() };
+    let legs = TrainSettings { leg_kd_scale: Some(2.0), ..scaled.clone() };
+    let (a, b) = (Trainer::new(&robot, scaled).unwrap(), Trainer::new(&robot, legs).unwrap());
+    let seed = wqm_train::trainer::actor_contract(&robot).unwrap();
+    let (ca, cb) = (&a.contract().config, &b.contract().config);
+    let mut seen = [0; 3];
+    for k in 0..seed.config.kd.len() {
+        let j = seed.joint_map[k];
+        let (kd0, kp0) = (seed.config.kd[k], seed.config.kp[k]);
+        let (kd, kda) = (cb.kd[k], ca.kd[k]);
+        // Stiffness is scaled alike in both; only the legs' damping differs.
+        assert_eq!(ca.kp[k], cb.kp[k], "joint {k}: the stiffness is not the legs' factor's");
+        if seed.is_wheel[k] {
+            seen[0] += 1;
+            assert_eq!((kd, kda, cb.kp[k]), (kd0, kd0, kp0), "wheel {k} keeps the robot's gains");
+        } else if robot.ids.leg.contains(&j) {
+            seen[1] += 1;
+            assert!((kd - 2.0 * kd0).abs() < 1e-12 && (kda - 0.1 * kd0).abs() < 1e-12, "leg {k}: {kd}, {kda}, robot {kd0}");
+        } else {
+            seen[2] += 1;
+            assert!(robot.ids.arm.contains(&j), "joint {k} is a leg, wheel or arm joint");
+            assert!((kd - 0.1 * kd0).abs() < 1e-12 && kd == kda, "arm {k} keeps kd_scale: {kd}, {kda}, robot {kd0}");
+        }
+    }
+    assert_eq!(seen, [4, 12, 6], "wheels, legs, arm");
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = Trainer::new(&robot, TrainSettings { leg_kd_scale: Some(bad), ..base.clone() }).unwrap_err().to_string();
+        assert!(e.contains("leg_kd_scale") && e.contains("positive"), "{bad}: {e}");
+    }
+}
+
 fn small(seed: u64) -> TrainSettings {
     common::small_imitation(seed)
 }
