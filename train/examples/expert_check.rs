@@ -37,9 +37,9 @@ fn main() -> anyhow::Result<()> {
     }
     // LEG_KD_SCALE: the legs' damping factor in place of KD_SCALE (the arm keeps KD_SCALE).
     if let Some(f) = std::env::var("LEG_KD_SCALE").ok().map(|s| s.parse::<f64>()).transpose()? {
-        let base = wqm_train::trainer::actor_contract(&robot)?.config;
-        for k in (0..c.kd.len()).filter(|&k| !wheel[k] && !base.joint_names[k].starts_with("arm")) {
-            c.kd[k] = base.kd[k] * f;
+        let base = wqm_train::trainer::actor_contract(&robot)?;
+        for k in (0..c.kd.len()).filter(|&k| robot.ids.leg.contains(&base.joint_map[k])) {
+            c.kd[k] = base.config.kd[k] * f;
         }
     }
     // WHEEL_KD: the wheels' velocity gain, N m s/rad (the contract's 0.6 by default).

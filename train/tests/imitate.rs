@@ -68,8 +68,8 @@ fn the_legs_damping_factor_sets_the_legs_alone_and_is_checked() {
         let j = seed.joint_map[k];
         let (kd0, kp0) = (seed.config.kd[k], seed.config.kp[k]);
         let (kd, kda) = (cb.kd[k], ca.kd[k]);
-        // Stiffness is scaled alike in both; only the legs' damping differs.
-        assert_eq!(ca.kp[k], cb.kp[k], "joint {k}: the stiffness is not the legs' factor's");
+        // The legs' factor leaves every stiffness as kp_scale set it.
+        assert_eq!(ca.kp[k], cb.kp[k], "joint {k}: the stiffness changed with the legs' damping");
         if seed.is_wheel[k] {
             seen[0] += 1;
             assert_eq!((kd, kda, cb.kp[k]), (kd0, kd0, kp0), "wheel {k} keeps the robot's gains");
