@@ -22,7 +22,7 @@ use wqm_models::{
     ControlStatus, Controller, Data, EeCommand, EpsRefSchedule, Measurement, PhaseVariable, Robot,
     SE3,
 };
-use wqm_policy::rfm::{Rfm, RfmInput, RfmSettings};
+use wqm_policy::rfm::{target_bearing, Rfm, RfmInput, RfmSettings};
 use wqm_policy::{Contract, Network, PolicyController};
 use wqm_sim::{Sim, SimSettings};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
@@ -634,6 +634,10 @@ pub fn run_trial(
                 base_linear_velocity_xy_sq: r.v[0].powi(2) + r.v[1].powi(2),
                 projected_gravity_xy_sq: r.projected_gravity.x.powi(2) + r.projected_gravity.y.powi(2),
                 nominal_dev_m: dev,
+                target_bearing_rad: {
+                    let base = wqm_models::base_placement(&r.q);
+                    target_bearing(&base.rotation, &base.translation, &target.translation)
+                },
             });
             metrics.add_reward(reward.total);
             if opts.states {

@@ -19,7 +19,9 @@
 //!   ([`r_mani`], [`r_loco`], [`BasicTerms`]);
 //! - fusion `r_t = (1 - D) r_mani + D r_loco + r_basic` ([`fuse`]);
 //! - our pace term of the locomotion group, off by default ([`r_pace`], [`RfmSettings::pace_weight`]);
-//! - our hold factor of the manipulation regularisation, off by default ([`regularisation_hold`]).
+//! - our hold factor of the manipulation regularisation, off by default ([`regularisation_hold`]);
+//! - our facing factor of the manipulation regularisation, off by default ([`regularisation_face`],
+//!   with the bearing of [`target_bearing`]).
 //!
 //! What the seed leaves open is a setting here with the choice documented on its field
 //! ([`RfmSettings`]): sigma, sigma_s, M, gamma, a1, a2, the potential's discount, and the two
@@ -109,6 +111,40 @@ pub fn regularisation_mani(base_angular_velocity_sq: f64, nominal_dev_m: f64, s:
 pub fn regularisation_hold(d_p: f64, base_linear_velocity_xy_sq: f64, s: &RfmSettings) -> f64 {
     match s.hold_velocity_sq {
         Some(s_v) => (-(-d_p / s.hold_sigma_m).exp() * base_linear_velocity_xy_sq / s_v).exp(),
+        None => 1.0,
+    }
+}
+
+/// The target's bearing from the trunk's heading, rad in `[-pi, pi]`: the angle in the world's
+/// horizontal plane from the trunk's x axis to the line from the trunk's origin to the target,
+/// positive to the left. 0 where either is vertical or the target is above the origin.
+pub fn target_bearing(world_from_base_rotation: &nalgebra::Matrix3<f64>, base_position: &nalgebra::Vector3<f64>, target_position: &nalgebra::Vector3<f64>) -> f64 {
+    let h = world_from_base_rotation.column(0);
+    let d = target_position - base_position;
+    let (cross, dot) = (h.x * d.y - h.y * d.x, h.x * d.x + h.y * d.y);
+    if (cross == 0.0 && dot == 0.0) || !(cross.is_finite() && dot.is_finite()) {
+        return 0.0;
+    }
+    cross.atan2(dot)
+}
+
+/// Our facing factor of the manipulation regularisation (off unless `face_bearing_sq` is set): a
+/// trunk that faces the target, `exp(-max(|b| - b_0, 0)^2 / s_b)` with `b` the target's bearing
+/// ([`target_bearing`]) and `b_0 = face_dead_zone_rad`, in (0, 1]. A target within the dead zone
+/// costs nothing; one beside or behind the trunk, which the arm reaches only across the narrow
+/// side of the support, costs the whole manipulation group a share that grows with the bearing,
+/// so that the turn toward it pays until it is in front.
+pub fn regularisation_face(bearing_rad: f64, s: &RfmSettings) -> f64 {
+    match s.face_bearing_sq {
+        Some(s_b) => {
+            let e = (bearing_rad.abs() - s.face_dead_zone_rad).max(0.0);
+            let r = (-e * e / s_b).exp();
+            if r.is_finite() {
+                r
+            } else {
+                1.0
+            }
+        }
         None => 1.0,
     }
 }
@@ -274,6 +310,13 @@ pub struct RfmSettings {
     pub hold_velocity_sq: Option<f64>,
     /// Distance scale of the hold factor's gate `exp(-d_p / hold_sigma_m)`, m (default 0.05).
     pub hold_sigma_m: f64,
+    /// Scale of the squared bearing beyond the dead zone in the facing factor of the
+    /// manipulation regularisation ([`regularisation_face`]), rad^2 (default none: no facing
+    /// factor, the regularisation of the bundled chain).
+    pub face_bearing_sq: Option<f64>,
+    /// Dead zone of the facing factor, rad (default 0.5, about 29 degrees: within it the
+    /// target's bearing costs nothing).
+    pub face_dead_zone_rad: f64,
     /// Scale of the displacement in `r_dw = exp(-e_ref / dw_sigma)`, SE(3) units (default none:
     /// `sigma_s`, as the seed writes it). With `sigma_s = 0.5` a policy that lags the reference
     /// by 2 units beyond the release earns `e^-4` of it; a wider scale pays more at any lag and
@@ -319,6 +362,8 @@ impl Default for RfmSettings {
             reg_tilt_sq: 0.05,
             hold_velocity_sq: None,
             hold_sigma_m: 0.05,
+            face_bearing_sq: None,
+            face_dead_zone_rad: 0.5,
             dw_sigma: None,
             pace_weight: 0.0,
             pace_sigma: 0.5,
@@ -343,6 +388,7 @@ impl RfmSettings {
             ("reg_tilt_sq", self.reg_tilt_sq),
             ("hold_sigma_m", self.hold_sigma_m),
             ("hold_velocity_sq", self.hold_velocity_sq.unwrap_or(1.0)),
+            ("face_bearing_sq", self.face_bearing_sq.unwrap_or(1.0)),
             ("dw_sigma", self.dw_sigma.unwrap_or(1.0)),
             ("pace_sigma", self.pace_sigma),
         ];
@@ -358,6 +404,9 @@ impl RfmSettings {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("rfm.{name} = {v}: expected a finite value >= 0"));
             }
+        }
+        if !(self.face_dead_zone_rad.is_finite() && (0.0..std::f64::consts::PI).contains(&self.face_dead_zone_rad)) {
+            return Err(format!("rfm.face_dead_zone_rad = {}: expected a value in [0, pi)", self.face_dead_zone_rad));
         }
         if !(0.0..=1.0).contains(&self.potential_gamma) {
             return Err(format!("rfm.potential_gamma = {}: expected a value in [0, 1]", self.potential_gamma));
@@ -401,6 +450,9 @@ pub struct RfmInput<'a> {
     pub projected_gravity_xy_sq: f64,
     /// Nominal deviation of the wheels, m.
     pub nominal_dev_m: f64,
+    /// The target's bearing from the trunk's heading, rad ([`target_bearing`]; used only by the
+    /// facing factor).
+    pub target_bearing_rad: f64,
 }
 
 /// Every term of one step (for the training log and the comparison).
@@ -509,7 +561,9 @@ impl Rfm {
         t.r_ac = f64::from(u8::from(x.all_wheels_contact));
         t.r_dw = r_dw(x.eps_ref, t.eps, s.release_gamma, s.dw_sigma.unwrap_or(s.sigma_s));
         t.r_sa = x.arm_q.iter().zip(x.arm_q_static).map(|(q, q0)| (q - q0).abs()).sum();
-        t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s) * regularisation_hold(x.d_p, x.base_linear_velocity_xy_sq, s);
+        t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s)
+            * regularisation_hold(x.d_p, x.base_linear_velocity_xy_sq, s)
+            * regularisation_face(x.target_bearing_rad, s);
         t.reg_loco = regularisation_loco(x.projected_gravity_xy_sq, s);
 
         let b = &mut t.basic;

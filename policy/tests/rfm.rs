@@ -102,6 +102,7 @@ fn input<'a>(d_p: f64, eps_ref: f64, action: Option<&'a [f64]>, tau: &'a [f64]) 
         base_linear_velocity_xy_sq: 0.0,
         projected_gravity_xy_sq: 0.0,
         nominal_dev_m: 0.0,
+        target_bearing_rad: 0.0,
     }
 }
 
@@ -213,6 +214,67 @@ fn the_hold_factor_charges_trunk_motion_near_the_target_only_and_is_off_by_defau
     }
     let e = Rfm::new(RfmSettings { hold_sigma_m: 0.0, ..s }, 0.65).unwrap_err();
     assert!(e.contains("hold_sigma_m"), "{e}");
+}
+
+#[test]
+fn the_targets_bearing_is_measured_from_the_trunks_heading_in_the_horizontal_plane() {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let origin = Vector3::new(1.0, 2.0, 0.5);
+    let level = Matrix3::identity();
+    // Ahead, to the left, to the right, behind (on the -pi side of atan2 at y = -0).
+    assert!(close(target_bearing(&level, &origin, &Vector3::new(2.0, 2.0, 0.9)), 0.0));
+    assert!(close(target_bearing(&level, &origin, &Vector3::new(1.0, 3.0, 0.1)), std::f64::consts::FRAC_PI_2));
+    assert!(close(target_bearing(&level, &origin, &Vector3::new(1.0, 1.5, 0.5)), -std::f64::consts::FRAC_PI_2));
+    assert!(close(target_bearing(&level, &origin, &Vector3::new(0.0, 2.0, 0.5)).abs(), std::f64::consts::PI));
+    // A trunk turned by 30 degrees sees a target at 45 degrees in the world at 15.
+    let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), 30f64.to_radians());
+    let b = target_bearing(yaw.matrix(), &origin, &(origin + Vector3::new(1.0, 1.0, 0.3)));
+    assert!((b - 15f64.to_radians()).abs() < 1e-12, "{b}");
+    // A pitch does not change the bearing (the heading is projected), a roll of the turned trunk
+    // neither, the target's height neither.
+    let pitched = yaw * Rotation3::from_axis_angle(&Vector3::y_axis(), 0.4) * Rotation3::from_axis_angle(&Vector3::x_axis(), -0.3);
+    let b = target_bearing(pitched.matrix(), &origin, &(origin + Vector3::new(1.0, 1.0, -0.4)));
+    assert!((b - 15f64.to_radians()).abs() < 1e-12, "{b}");
+    // Degenerate: the target straight above the origin.
+    assert_eq!(target_bearing(&level, &origin, &(origin + Vector3::new(0.0, 0.0, 1.0))), 0.0);
+}
+
+#[test]
+fn the_facing_factor_charges_the_bearing_beyond_its_dead_zone_only_and_is_off_by_default() {
+    let off = RfmSettings::default();
+    assert_eq!(off.face_bearing_sq, None);
+    for b in [0.0, 1.0, -2.5, std::f64::consts::PI] {
+        assert_eq!(regularisation_face(b, &off), 1.0, "off by default, bearing {b}");
+    }
+    let s: RfmSettings = toml::from_str("face_bearing_sq = 0.5\nface_dead_zone_rad = 0.5\n").unwrap();
+    assert_eq!(s.face_bearing_sq, Some(0.5));
+    // Inside the dead zone, on either side, it is 1; beyond it exp(-(|b| - 0.5)^2 / 0.5).
+    assert_eq!(regularisation_face(0.5, &s), 1.0);
+    assert_eq!(regularisation_face(-0.3, &s), 1.0);
+    assert!(close(regularisation_face(1.5, &s), (-2.0f64).exp()));
+    assert!(close(regularisation_face(-1.5, &s), (-2.0f64).exp()));
+    let behind = regularisation_face(std::f64::consts::PI, &s);
+    assert!(behind < regularisation_face(2.0, &s) && behind > 0.0, "{behind}");
+    // A step's manipulation regularisation takes the factor; the loco group does not.
+    let tau = [1.0, 2.0];
+    let mut x = input(0.03, 0.0, None, &tau);
+    x.base_angular_velocity_sq = 0.2;
+    x.target_bearing_rad = 1.5;
+    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(&x);
+    assert_eq!(t_off.reg_mani, regularisation_mani(0.2, 0.0, &off), "unchanged without the setting");
+    let t_on = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
+    assert!(close(t_on.reg_mani, t_off.reg_mani * (-2.0f64).exp()));
+    assert_eq!(t_on.reg_loco, t_off.reg_loco);
+    assert!(t_on.r_mani < t_off.r_mani, "a target beside the trunk lowers the manipulation reward");
+    // Bad values are refused by name.
+    for bad in [0.0, -0.5, f64::NAN, f64::INFINITY] {
+        let e = RfmSettings { face_bearing_sq: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("face_bearing_sq"), "{e}");
+    }
+    for bad in [-0.1, std::f64::consts::PI, f64::NAN] {
+        let e = RfmSettings { face_dead_zone_rad: bad, ..s.clone() }.validate().unwrap_err();
+        assert!(e.contains("face_dead_zone_rad"), "{e}");
+    }
 }
 
 #[test]

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use wqm_models::spatial::log3;
 use wqm_models::{update_frame_placements, Data, EeCommand, EpsRefSchedule, Measurement, Robot, SE3};
-use wqm_policy::rfm::{Rfm, RfmInput, RfmSettings, RfmTerms};
+use wqm_policy::rfm::{target_bearing, Rfm, RfmInput, RfmSettings, RfmTerms};
 use wqm_policy::{Contract, PolicyIo};
 use wqm_sim::{Sim, SimSettings, Terrain};
 
@@ -659,6 +659,10 @@ impl Env {
                     base_linear_velocity_xy_sq: r.v[0].powi(2) + r.v[1].powi(2),
                     projected_gravity_xy_sq: r.projected_gravity.x.powi(2) + r.projected_gravity.y.powi(2),
                     nominal_dev_m: dev,
+                    target_bearing_rad: {
+                        let base = wqm_models::base_placement(&r.q);
+                        target_bearing(&base.rotation, &base.translation, &self.target.translation)
+                    },
                 });
                 self.info.terms.add(&terms);
                 terms.total

@@ -438,3 +438,28 @@ fn settle_s_lengthens_an_episode_until_its_reference_has_arrived() {
         assert!(e.contains("settle_s") && e.contains(">= 0"), "{e}");
     }
 }
+
+/// The facing factor of `[env.rfm]` acts through the environment's own bearing of the target:
+/// the same episode (the reward does not act) pays less manipulation reward for a target beside
+/// the trunk with it, and the same for a target ahead, inside its dead zone.
+#[test]
+fn the_facing_factor_lowers_the_manipulation_reward_for_a_target_beside_the_trunk_only() {
+    let robot = Robot::wqm().unwrap();
+    let contract = || wqm_train::actor_contract(&robot).unwrap();
+    let mani = |bearing: [f64; 2], face: Option<f64>| {
+        let mut settings = EnvSettings { episode_s: 0.5, target_distance_m: [0.6, 0.6], target_bearing_rad: bearing, ..EnvSettings::nominal(Task::Reach) };
+        settings.rfm.face_bearing_sq = face;
+        let mut env = Env::new(&robot, contract(), settings, 5).unwrap();
+        let e = run_episode(&mut env, &[0.0f32; 22]);
+        assert!(!e.failed, "{e:?}");
+        e.terms.mani
+    };
+    let (beside_off, beside_on) = (mani([1.5, 1.6], None), mani([1.5, 1.6], Some(0.5)));
+    assert!(beside_on < beside_off, "beside: {beside_on} with the factor, {beside_off} without");
+    let (ahead_off, ahead_on) = (mani([-0.2, 0.2], None), mani([-0.2, 0.2], Some(0.5)));
+    assert_eq!(ahead_on, ahead_off, "a target ahead, inside the dead zone, costs nothing");
+    let mut settings = EnvSettings::nominal(Task::Reach);
+    settings.rfm.face_dead_zone_rad = -1.0;
+    let err = Env::new(&robot, contract(), settings, 1).unwrap_err();
+    assert!(err.contains("face_dead_zone_rad"), "{err}");
+}
