@@ -147,6 +147,10 @@ struct CompareCli {
     /// recording per trial in DIR/replay/ (needs the `viz` feature).
     #[arg(long)]
     record: bool,
+    /// Also write states.csv (configuration, torques, wheel forces per logged step),
+    /// without the recording: for notebooks, in any build.
+    #[arg(long)]
+    states: bool,
 }
 
 #[derive(Subcommand)]
@@ -271,7 +275,7 @@ fn run(cli: Cli) -> Result<()> {
                 steps: !c.no_steps,
                 timing: !c.no_timing,
                 wbc_decimation: c.wbc_decimation,
-                states: c.record,
+                states: c.record || c.states,
                 ..Default::default()
             };
             if c.record && !cfg!(feature = "viz") {
