@@ -387,6 +387,29 @@ fn the_bundled_ppo_phases_parse_and_the_precision_phase_changes_only_what_it_nam
 }
 
 #[test]
+fn the_bundled_fourth_phase_changes_only_the_legs_damping_the_episodes_and_the_facing_factor() {
+    let precision: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/ppo_precision.toml")).unwrap();
+    let damped: TrainSettings = toml::from_str(include_str!("../../models/policies/rfm/ppo_damped.toml")).unwrap();
+    damped.imitation.validate().unwrap();
+    damped.env.rfm.validate().unwrap();
+    // It resumes where the third phase's bundled run ends (350): 30 critic-only iterations on the
+    // changed robot and reward, then 120 PPO iterations.
+    assert_eq!((damped.critic_warmup, damped.iterations), (380, 500));
+    assert_eq!(damped.leg_kd_scale, Some(2.0));
+    assert_eq!(damped.env.episode_s, 16.0);
+    assert_eq!((damped.env.rfm.face_bearing_sq, damped.env.rfm.face_dead_zone_rad), (Some(1.0), 0.5));
+    // Everything else is the third phase's.
+    let mut same = damped.clone();
+    same.iterations = precision.iterations;
+    same.critic_warmup = precision.critic_warmup;
+    same.leg_kd_scale = precision.leg_kd_scale;
+    same.env.episode_s = precision.env.episode_s;
+    same.env.rfm.face_bearing_sq = precision.env.rfm.face_bearing_sq;
+    same.env.rfm.face_dead_zone_rad = precision.env.rfm.face_dead_zone_rad;
+    assert_eq!(same, precision);
+}
+
+#[test]
 fn the_learning_rate_falls_geometrically_once_beta_has_settled_and_is_checked() {
     let s = ImitationSettings { rounds: 6, beta_rounds: 2, learning_rate: 1e-3, learning_rate_final: Some(1e-5), ..ImitationSettings::default() };
     let lr: Vec<f64> = (0..6).map(|r| s.learning_rate_at(r)).collect();
