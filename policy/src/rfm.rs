@@ -312,7 +312,7 @@ pub struct RfmSettings {
     pub hold_sigma_m: f64,
     /// Scale of the squared bearing beyond the dead zone in the facing factor of the
     /// manipulation regularisation ([`regularisation_face`]), rad^2 (default none: no facing
-    /// factor, the regularisation of the bundled chain).
+    /// factor; the bundled policy's fourth phase sets 1).
     pub face_bearing_sq: Option<f64>,
     /// Dead zone of the facing factor, rad (default 0.5, about 29 degrees: within it the
     /// target's bearing costs nothing).
