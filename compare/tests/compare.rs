@@ -469,29 +469,12 @@ fn the_bundled_rfm_policy_runs_by_name_and_is_part_of_the_default_comparison() {
 #[test]
 fn states_writes_the_joint_states_without_a_recording() {
     let dir = tmp("states");
-    let scenario = dir.join("short.toml");
-    let text = include_str!("../scenarios/fixed_points.toml")
-        .replace("duration_s = 6.0", "duration_s = 0.4")
-        .replace("hold_window_s = 2.0", "hold_window_s = 0.2");
-    std::fs::write(&scenario, text).unwrap();
+    let scenario = short_scenario(&dir);
     let out = dir.join("out");
-    let (ok, _, err) = wqm(&[
-        "compare",
-        "--scenario",
-        &scenario.display().to_string(),
-        "--controllers",
-        "wqp",
-        "--trials",
-        "2",
-        "--states",
-        "--no-timing",
-        "--out",
-        &out.display().to_string(),
-    ]);
-    assert!(ok, "{err}");
-    let states = std::fs::read_to_string(out.join("states.csv")).unwrap();
-    // 0.4 s at 50 Hz = 20 logged steps, one controller, two trials.
-    assert_eq!(states.lines().count(), 1 + 20 * 2);
+    compare(&out, &scenario, &["--controllers", "wqp", "--trials", "2", "--states"]);
+    let states = read(&out, "states.csv");
+    // 1 s at 50 Hz = 50 logged steps, one controller, two trials.
+    assert_eq!(states.lines().count(), 1 + 50 * 2);
     let header = states.lines().next().unwrap();
     assert!(header.contains("q_arm_j1_rad") && header.contains("tau_arm_j1_nm") && header.contains("fz_"), "{header}");
     assert!(!out.join("replay").exists(), "no recording without --record");
