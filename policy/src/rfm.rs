@@ -136,14 +136,11 @@ pub fn target_bearing(world_from_base_rotation: &nalgebra::Matrix3<f64>, base_po
 /// so that the turn toward it pays until it is in front.
 pub fn regularisation_face(bearing_rad: f64, s: &RfmSettings) -> f64 {
     match s.face_bearing_sq {
+        // A non-finite bearing counts as within the dead zone (`max` drops the NaN); `s_b` is
+        // validated finite and positive, so the factor stays in [0, 1].
         Some(s_b) => {
             let e = (bearing_rad.abs() - s.face_dead_zone_rad).max(0.0);
-            let r = (-e * e / s_b).exp();
-            if r.is_finite() {
-                r
-            } else {
-                1.0
-            }
+            (-e * e / s_b).exp()
         }
         None => 1.0,
     }
@@ -405,7 +402,7 @@ impl RfmSettings {
                 return Err(format!("rfm.{name} = {v}: expected a finite value >= 0"));
             }
         }
-        if !(self.face_dead_zone_rad.is_finite() && (0.0..std::f64::consts::PI).contains(&self.face_dead_zone_rad)) {
+        if !(0.0..std::f64::consts::PI).contains(&self.face_dead_zone_rad) {
             return Err(format!("rfm.face_dead_zone_rad = {}: expected a value in [0, pi)", self.face_dead_zone_rad));
         }
         if !(0.0..=1.0).contains(&self.potential_gamma) {
