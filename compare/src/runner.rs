@@ -22,7 +22,7 @@ use wqm_models::{
     ControlStatus, Controller, Data, EeCommand, EpsRefSchedule, Measurement, PhaseVariable, Robot,
     SE3,
 };
-use wqm_policy::rfm::{target_bearing, Rfm, RfmInput, RfmSettings};
+use wqm_policy::rfm::{target_bearing, wheel_load_share, Rfm, RfmInput, RfmSettings};
 use wqm_policy::{Contract, Network, PolicyController};
 use wqm_sim::{Sim, SimSettings};
 use wqm_wbc::{Mode, WbcController, WbcSettings};
@@ -637,6 +637,10 @@ pub fn run_trial(
                 target_bearing_rad: {
                     let base = wqm_models::base_placement(&r.q);
                     target_bearing(&base.rotation, &base.translation, &target.translation)
+                },
+                wheel_load_share: {
+                    let fz: Vec<f64> = r.wheel_normal_force_n.iter().map(|f| f.z).collect();
+                    wheel_load_share(&fz)
                 },
             });
             metrics.add_reward(reward.total);

@@ -85,12 +85,14 @@ fn benches(c: &mut Criterion) {
         projected_gravity_xy_sq: 0.001,
         nominal_dev_m: 0.05,
         target_bearing_rad: 1.2,
+        wheel_load_share: 0.2,
     };
     for (name, settings) in [
         ("rfm_step", RfmSettings::default()),
         ("rfm_step_hold", RfmSettings { hold_velocity_sq: Some(0.01), ..RfmSettings::default() }),
         ("rfm_step_pace", RfmSettings { pace_weight: 1.0, ..RfmSettings::default() }),
         ("rfm_step_face", RfmSettings { face_bearing_sq: Some(1.0), ..RfmSettings::default() }),
+        ("rfm_step_support", RfmSettings { support_load_sq: Some(0.05), ..RfmSettings::default() }),
     ] {
         let mut rfm = Rfm::new(settings, 0.65).expect("settings");
         // The reference moves from step to step (a sawtooth over 100 steps), so that the pace

@@ -146,6 +146,40 @@ pub fn regularisation_face(bearing_rad: f64, s: &RfmSettings) -> f64 {
     }
 }
 
+/// The smallest wheel's share of the mean normal load, `min_i f_i / mean_i f_i` of the wheels'
+/// ground normal forces `f_i` (N), in `[0, n]` for `n` wheels: 1 when the load is even, 0 when a
+/// wheel carries nothing (the support is on its tipping edge). 0 where the total load is not
+/// positive or a force is not finite (airborne, or a bad reading); 1 for no wheels.
+pub fn wheel_load_share(normal_forces_n: &[f64]) -> f64 {
+    if normal_forces_n.is_empty() {
+        return 1.0;
+    }
+    if normal_forces_n.iter().any(|f| !f.is_finite()) {
+        return 0.0;
+    }
+    let mean = normal_forces_n.iter().sum::<f64>() / normal_forces_n.len() as f64;
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    (normal_forces_n.iter().copied().fold(f64::INFINITY, f64::min) / mean).max(0.0)
+}
+
+/// Our support factor of the manipulation regularisation (off unless `support_load_sq` is set):
+/// a support that keeps every wheel loaded, `exp(-max(w_0 - w, 0)^2 / s_w)` with `w` the smallest
+/// wheel's share of the mean load ([`wheel_load_share`]) and `w_0 = support_load_share`, in
+/// (0, 1]. A wheel that unloads is the first sign of a tip over its neighbours' edge (an arm
+/// held out across the narrow side of the support), one to two seconds before the fall.
+pub fn regularisation_support(load_share: f64, s: &RfmSettings) -> f64 {
+    match s.support_load_sq {
+        Some(s_w) => {
+            // A NaN share counts as even (`max` drops the NaN); `wheel_load_share` gives none.
+            let e = (s.support_load_share - load_share).max(0.0);
+            (-e * e / s_w).exp()
+        }
+        None => 1.0,
+    }
+}
+
 /// Our locomotion regularisation (the seed omits its own): a level trunk while driving,
 /// `exp(-(g_x^2 + g_y^2) / s_tilt)` with `g` the projected gravity, in (0, 1].
 pub fn regularisation_loco(projected_gravity_xy_sq: f64, s: &RfmSettings) -> f64 {
@@ -314,6 +348,12 @@ pub struct RfmSettings {
     /// Dead zone of the facing factor, rad (default 0.5, about 29 degrees: within it the
     /// target's bearing costs nothing).
     pub face_dead_zone_rad: f64,
+    /// Scale of the squared load-share deficit in the support factor of the manipulation
+    /// regularisation ([`regularisation_support`]; default none: no support factor).
+    pub support_load_sq: Option<f64>,
+    /// The smallest wheel's share of the mean load at and above which the support factor costs
+    /// nothing (default 0.3).
+    pub support_load_share: f64,
     /// Scale of the displacement in `r_dw = exp(-e_ref / dw_sigma)`, SE(3) units (default none:
     /// `sigma_s`, as the seed writes it). With `sigma_s = 0.5` a policy that lags the reference
     /// by 2 units beyond the release earns `e^-4` of it; a wider scale pays more at any lag and
@@ -361,6 +401,8 @@ impl Default for RfmSettings {
             hold_sigma_m: 0.05,
             face_bearing_sq: None,
             face_dead_zone_rad: 0.5,
+            support_load_sq: None,
+            support_load_share: 0.3,
             dw_sigma: None,
             pace_weight: 0.0,
             pace_sigma: 0.5,
@@ -386,6 +428,7 @@ impl RfmSettings {
             ("hold_sigma_m", self.hold_sigma_m),
             ("hold_velocity_sq", self.hold_velocity_sq.unwrap_or(1.0)),
             ("face_bearing_sq", self.face_bearing_sq.unwrap_or(1.0)),
+            ("support_load_sq", self.support_load_sq.unwrap_or(1.0)),
             ("dw_sigma", self.dw_sigma.unwrap_or(1.0)),
             ("pace_sigma", self.pace_sigma),
         ];
@@ -404,6 +447,9 @@ impl RfmSettings {
         }
         if !(0.0..std::f64::consts::PI).contains(&self.face_dead_zone_rad) {
             return Err(format!("rfm.face_dead_zone_rad = {}: expected a value in [0, pi)", self.face_dead_zone_rad));
+        }
+        if !(0.0..=1.0).contains(&self.support_load_share) {
+            return Err(format!("rfm.support_load_share = {}: expected a share of the mean load in [0, 1]", self.support_load_share));
         }
         if !(0.0..=1.0).contains(&self.potential_gamma) {
             return Err(format!("rfm.potential_gamma = {}: expected a value in [0, 1]", self.potential_gamma));
@@ -450,6 +496,9 @@ pub struct RfmInput<'a> {
     /// The target's bearing from the trunk's heading, rad ([`target_bearing`]; used only by the
     /// facing factor).
     pub target_bearing_rad: f64,
+    /// The smallest wheel's share of the mean normal load ([`wheel_load_share`]; used only by
+    /// the support factor).
+    pub wheel_load_share: f64,
 }
 
 /// Every term of one step (for the training log and the comparison).
@@ -560,7 +609,8 @@ impl Rfm {
         t.r_sa = x.arm_q.iter().zip(x.arm_q_static).map(|(q, q0)| (q - q0).abs()).sum();
         t.reg_mani = regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, s)
             * regularisation_hold(x.d_p, x.base_linear_velocity_xy_sq, s)
-            * regularisation_face(x.target_bearing_rad, s);
+            * regularisation_face(x.target_bearing_rad, s)
+            * regularisation_support(x.wheel_load_share, s);
         t.reg_loco = regularisation_loco(x.projected_gravity_xy_sq, s);
 
         let b = &mut t.basic;

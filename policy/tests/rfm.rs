@@ -103,6 +103,7 @@ fn input<'a>(d_p: f64, eps_ref: f64, action: Option<&'a [f64]>, tau: &'a [f64]) 
         projected_gravity_xy_sq: 0.0,
         nominal_dev_m: 0.0,
         target_bearing_rad: 0.0,
+        wheel_load_share: 1.0,
     }
 }
 
@@ -274,6 +275,58 @@ fn the_facing_factor_charges_the_bearing_beyond_its_dead_zone_only_and_is_off_by
     for bad in [-0.1, std::f64::consts::PI, f64::NAN] {
         let e = RfmSettings { face_dead_zone_rad: bad, ..s.clone() }.validate().unwrap_err();
         assert!(e.contains("face_dead_zone_rad"), "{e}");
+    }
+}
+
+#[test]
+fn the_wheel_load_share_is_the_smallest_load_over_the_mean_and_zero_when_nothing_carries() {
+    assert_eq!(wheel_load_share(&[100.0, 100.0, 100.0, 100.0]), 1.0, "an even load");
+    // Mean 100: the smallest, 40, is 0.4 of it.
+    assert!(close(wheel_load_share(&[160.0, 100.0, 40.0, 100.0]), 0.4));
+    assert_eq!(wheel_load_share(&[344.0, 164.0, 61.0, 0.0]), 0.0, "a wheel off the ground");
+    // A wheel pulled (a negative reading) is on the tipping edge too, not below it.
+    assert_eq!(wheel_load_share(&[200.0, 200.0, 10.0, -5.0]), 0.0);
+    assert_eq!(wheel_load_share(&[0.0; 4]), 0.0, "airborne");
+    assert_eq!(wheel_load_share(&[100.0, f64::NAN, 100.0, 100.0]), 0.0, "a bad reading");
+    assert_eq!(wheel_load_share(&[100.0, f64::INFINITY, 100.0, 100.0]), 0.0);
+    assert_eq!(wheel_load_share(&[]), 1.0, "no wheels: nothing to charge");
+}
+
+#[test]
+fn the_support_factor_charges_a_wheels_load_below_its_share_only_and_is_off_by_default() {
+    let off = RfmSettings::default();
+    assert_eq!((off.support_load_sq, off.support_load_share), (None, 0.3));
+    for w in [0.0, 0.2, 1.0] {
+        assert_eq!(regularisation_support(w, &off), 1.0, "off by default, share {w}");
+    }
+    let s: RfmSettings = toml::from_str("support_load_sq = 0.05\nsupport_load_share = 0.4\n").unwrap();
+    assert_eq!((s.support_load_sq, s.support_load_share), (Some(0.05), 0.4));
+    // At or above the share it is 1; below it exp(-(0.4 - w)^2 / 0.05).
+    assert_eq!(regularisation_support(0.4, &s), 1.0);
+    assert_eq!(regularisation_support(0.9, &s), 1.0);
+    assert!(close(regularisation_support(0.2, &s), (-0.8f64).exp()));
+    assert!(close(regularisation_support(0.0, &s), (-3.2f64).exp()));
+    // A step's manipulation regularisation takes the factor; the loco group does not.
+    let tau = [1.0, 2.0];
+    let mut x = input(0.03, 0.0, None, &tau);
+    x.base_angular_velocity_sq = 0.2;
+    x.wheel_load_share = 0.2;
+    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(&x);
+    assert_eq!(t_off.reg_mani, regularisation_mani(0.2, 0.0, &off), "unchanged without the setting");
+    let t_on = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
+    assert!(close(t_on.reg_mani, t_off.reg_mani * (-0.8f64).exp()));
+    assert_eq!(t_on.reg_loco, t_off.reg_loco);
+    assert!(t_on.r_mani < t_off.r_mani, "an unloading wheel lowers the manipulation reward");
+    let even = Rfm::new(s.clone(), 0.65).unwrap().step(&RfmInput { wheel_load_share: 0.8, ..x });
+    assert_eq!(even.reg_mani, t_off.reg_mani, "an even load costs nothing");
+    // Bad values are refused by name.
+    for bad in [0.0, -0.5, f64::NAN, f64::INFINITY] {
+        let e = RfmSettings { support_load_sq: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
+        assert!(e.contains("support_load_sq"), "{e}");
+    }
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let e = RfmSettings { support_load_share: bad, ..s.clone() }.validate().unwrap_err();
+        assert!(e.contains("support_load_share") && e.contains("[0, 1]"), "{e}");
     }
 }
 

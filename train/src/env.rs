@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use wqm_models::spatial::log3;
 use wqm_models::{update_frame_placements, Data, EeCommand, EpsRefSchedule, Measurement, Robot, SE3};
-use wqm_policy::rfm::{target_bearing, Rfm, RfmInput, RfmSettings, RfmTerms};
+use wqm_policy::rfm::{target_bearing, wheel_load_share, Rfm, RfmInput, RfmSettings, RfmTerms};
 use wqm_policy::{Contract, PolicyIo};
 use wqm_sim::{Sim, SimSettings, Terrain};
 
@@ -662,6 +662,10 @@ impl Env {
                     target_bearing_rad: {
                         let base = wqm_models::base_placement(&r.q);
                         target_bearing(&base.rotation, &base.translation, &self.target.translation)
+                    },
+                    wheel_load_share: {
+                        let fz: Vec<f64> = r.wheel_normal_force_n.iter().map(|f| f.z).collect();
+                        wheel_load_share(&fz)
                     },
                 });
                 self.info.terms.add(&terms);

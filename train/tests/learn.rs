@@ -463,3 +463,31 @@ fn the_facing_factor_lowers_the_manipulation_reward_for_a_target_beside_the_trun
     let err = Env::new(&robot, contract(), settings, 1).unwrap_err();
     assert!(err.contains("face_dead_zone_rad"), "{err}");
 }
+
+/// The support factor of `[env.rfm]` acts through the environment's own wheel loads from the
+/// simulator: standing on the zero action, the smallest wheel's load is below the mean, so a
+/// share of 1 charges every step and a share of 0 none (the same episode as without the factor).
+#[test]
+fn the_support_factor_charges_the_simulators_uneven_wheel_loads_beyond_its_share_only() {
+    let robot = Robot::wqm().unwrap();
+    let contract = || wqm_train::actor_contract(&robot).unwrap();
+    let mani = |support: Option<(f64, f64)>| {
+        let mut settings = EnvSettings { episode_s: 0.5, target_distance_m: [0.6, 0.6], target_bearing_rad: [-0.2, 0.2], ..EnvSettings::nominal(Task::Reach) };
+        if let Some((sq, share)) = support {
+            settings.rfm.support_load_sq = Some(sq);
+            settings.rfm.support_load_share = share;
+        }
+        let mut env = Env::new(&robot, contract(), settings, 5).unwrap();
+        let e = run_episode(&mut env, &[0.0f32; 22]);
+        assert!(!e.failed, "{e:?}");
+        e.terms.mani
+    };
+    let off = mani(None);
+    assert_eq!(mani(Some((0.05, 0.0))), off, "a share of 0 charges nothing");
+    let charged = mani(Some((0.05, 1.0)));
+    assert!(charged < off, "the stand's uneven loads below a share of 1: {charged} against {off}");
+    let mut settings = EnvSettings::nominal(Task::Reach);
+    settings.rfm.support_load_share = 2.0;
+    let err = Env::new(&robot, contract(), settings, 1).unwrap_err();
+    assert!(err.contains("support_load_share"), "{err}");
+}
