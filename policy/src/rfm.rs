@@ -147,9 +147,9 @@ pub fn regularisation_face(bearing_rad: f64, s: &RfmSettings) -> f64 {
 }
 
 /// The smallest wheel's share of the mean normal load, `min_i f_i / mean_i f_i` of the wheels'
-/// ground normal forces `f_i` (N), in `[0, n]` for `n` wheels: 1 when the load is even, 0 when a
-/// wheel carries nothing (the support is on its tipping edge). 0 where the total load is not
-/// positive or a force is not finite (airborne, or a bad reading); 1 for no wheels.
+/// ground normal forces `f_i` (N), in `[0, 1]`: 1 when the load is even, 0 when a wheel carries
+/// nothing (the support is on its tipping edge). 0 where the total load is not positive or a
+/// force is not finite (airborne, or a bad reading); 1 for no wheels.
 pub fn wheel_load_share(normal_forces_n: &[f64]) -> f64 {
     if normal_forces_n.is_empty() {
         return 1.0;
