@@ -240,6 +240,22 @@ fn the_targets_bearing_is_measured_from_the_trunks_heading_in_the_horizontal_pla
     assert_eq!(target_bearing(&level, &origin, &(origin + Vector3::new(0.0, 0.0, 1.0))), 0.0);
 }
 
+/// One step's manipulation regularisation with `on` is that without it (`off`, our plain one at
+/// `x`'s angular velocity and no nominal deviation) times `factor`; the loco group is unchanged,
+/// and the manipulation reward is lower whenever the factor is below 1.
+fn takes_the_factor_in_the_manipulation_group_only(off: &RfmSettings, on: &RfmSettings, x: &RfmInput<'_>, factor: f64) {
+    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(x);
+    assert_eq!(t_off.reg_mani, regularisation_mani(x.base_angular_velocity_sq, x.nominal_dev_m, off), "unchanged without the setting");
+    let t_on = Rfm::new(on.clone(), 0.65).unwrap().step(x);
+    assert!(close(t_on.reg_mani, t_off.reg_mani * factor), "{} against {} x {factor}", t_on.reg_mani, t_off.reg_mani);
+    assert_eq!(t_on.reg_loco, t_off.reg_loco);
+    if factor < 1.0 {
+        assert!(t_on.r_mani < t_off.r_mani, "the factor lowers the manipulation reward");
+    } else {
+        assert_eq!(t_on.r_mani, t_off.r_mani, "a factor of 1 costs nothing");
+    }
+}
+
 #[test]
 fn the_facing_factor_charges_the_bearing_beyond_its_dead_zone_only_and_is_off_by_default() {
     let off = RfmSettings::default();
@@ -256,17 +272,11 @@ fn the_facing_factor_charges_the_bearing_beyond_its_dead_zone_only_and_is_off_by
     assert!(close(regularisation_face(-1.5, &s), (-2.0f64).exp()));
     let behind = regularisation_face(std::f64::consts::PI, &s);
     assert!(behind < regularisation_face(2.0, &s) && behind > 0.0, "{behind}");
-    // A step's manipulation regularisation takes the factor; the loco group does not.
     let tau = [1.0, 2.0];
     let mut x = input(0.03, 0.0, None, &tau);
     x.base_angular_velocity_sq = 0.2;
     x.target_bearing_rad = 1.5;
-    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(&x);
-    assert_eq!(t_off.reg_mani, regularisation_mani(0.2, 0.0, &off), "unchanged without the setting");
-    let t_on = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
-    assert!(close(t_on.reg_mani, t_off.reg_mani * (-2.0f64).exp()));
-    assert_eq!(t_on.reg_loco, t_off.reg_loco);
-    assert!(t_on.r_mani < t_off.r_mani, "a target beside the trunk lowers the manipulation reward");
+    takes_the_factor_in_the_manipulation_group_only(&off, &s, &x, (-2.0f64).exp());
     // Bad values are refused by name.
     for bad in [0.0, -0.5, f64::NAN, f64::INFINITY] {
         let e = RfmSettings { face_bearing_sq: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
@@ -306,19 +316,12 @@ fn the_support_factor_charges_a_wheels_load_below_its_share_only_and_is_off_by_d
     assert_eq!(regularisation_support(0.9, &s), 1.0);
     assert!(close(regularisation_support(0.2, &s), (-0.8f64).exp()));
     assert!(close(regularisation_support(0.0, &s), (-3.2f64).exp()));
-    // A step's manipulation regularisation takes the factor; the loco group does not.
     let tau = [1.0, 2.0];
     let mut x = input(0.03, 0.0, None, &tau);
     x.base_angular_velocity_sq = 0.2;
     x.wheel_load_share = 0.2;
-    let t_off = Rfm::new(off.clone(), 0.65).unwrap().step(&x);
-    assert_eq!(t_off.reg_mani, regularisation_mani(0.2, 0.0, &off), "unchanged without the setting");
-    let t_on = Rfm::new(s.clone(), 0.65).unwrap().step(&x);
-    assert!(close(t_on.reg_mani, t_off.reg_mani * (-0.8f64).exp()));
-    assert_eq!(t_on.reg_loco, t_off.reg_loco);
-    assert!(t_on.r_mani < t_off.r_mani, "an unloading wheel lowers the manipulation reward");
-    let even = Rfm::new(s.clone(), 0.65).unwrap().step(&RfmInput { wheel_load_share: 0.8, ..x });
-    assert_eq!(even.reg_mani, t_off.reg_mani, "an even load costs nothing");
+    takes_the_factor_in_the_manipulation_group_only(&off, &s, &x, (-0.8f64).exp());
+    takes_the_factor_in_the_manipulation_group_only(&off, &s, &RfmInput { wheel_load_share: 0.8, ..x }, 1.0);
     // Bad values are refused by name.
     for bad in [0.0, -0.5, f64::NAN, f64::INFINITY] {
         let e = RfmSettings { support_load_sq: Some(bad), ..RfmSettings::default() }.validate().unwrap_err();
