@@ -638,10 +638,7 @@ pub fn run_trial(
                     let base = wqm_models::base_placement(&r.q);
                     target_bearing(&base.rotation, &base.translation, &target.translation)
                 },
-                wheel_load_share: {
-                    let fz: Vec<f64> = r.wheel_normal_force_n.iter().map(|f| f.z).collect();
-                    wheel_load_share(&fz)
-                },
+                wheel_load_share: wheel_load_share(r.wheel_normal_force_n.iter().map(|f| f.z)),
             });
             metrics.add_reward(reward.total);
             if opts.states {

@@ -150,18 +150,25 @@ pub fn regularisation_face(bearing_rad: f64, s: &RfmSettings) -> f64 {
 /// ground normal forces `f_i` (N), in `[0, 1]`: 1 when the load is even, 0 when a wheel carries
 /// nothing (the support is on its tipping edge). 0 where the total load is not positive or a
 /// force is not finite (airborne, or a bad reading); 1 for no wheels.
-pub fn wheel_load_share(normal_forces_n: &[f64]) -> f64 {
-    if normal_forces_n.is_empty() {
+pub fn wheel_load_share(normal_forces_n: impl IntoIterator<Item = f64>) -> f64 {
+    // One pass, no allocation: the count, the sum and the smallest force.
+    let (mut n, mut sum, mut min) = (0usize, 0.0, f64::INFINITY);
+    for f in normal_forces_n {
+        if !f.is_finite() {
+            return 0.0;
+        }
+        n += 1;
+        sum += f;
+        min = min.min(f);
+    }
+    if n == 0 {
         return 1.0;
     }
-    if normal_forces_n.iter().any(|f| !f.is_finite()) {
-        return 0.0;
-    }
-    let mean = normal_forces_n.iter().sum::<f64>() / normal_forces_n.len() as f64;
+    let mean = sum / n as f64;
     if mean <= 0.0 {
         return 0.0;
     }
-    (normal_forces_n.iter().copied().fold(f64::INFINITY, f64::min) / mean).max(0.0)
+    (min / mean).max(0.0)
 }
 
 /// Our support factor of the manipulation regularisation (off unless `support_load_sq` is set):

@@ -290,16 +290,16 @@ fn the_facing_factor_charges_the_bearing_beyond_its_dead_zone_only_and_is_off_by
 
 #[test]
 fn the_wheel_load_share_is_the_smallest_load_over_the_mean_and_zero_when_nothing_carries() {
-    assert_eq!(wheel_load_share(&[100.0, 100.0, 100.0, 100.0]), 1.0, "an even load");
+    assert_eq!(wheel_load_share([100.0, 100.0, 100.0, 100.0]), 1.0, "an even load");
     // Mean 100: the smallest, 40, is 0.4 of it.
-    assert!(close(wheel_load_share(&[160.0, 100.0, 40.0, 100.0]), 0.4));
-    assert_eq!(wheel_load_share(&[344.0, 164.0, 61.0, 0.0]), 0.0, "a wheel off the ground");
+    assert!(close(wheel_load_share([160.0, 100.0, 40.0, 100.0]), 0.4));
+    assert_eq!(wheel_load_share([344.0, 164.0, 61.0, 0.0]), 0.0, "a wheel off the ground");
     // A wheel pulled (a negative reading) is on the tipping edge too, not below it.
-    assert_eq!(wheel_load_share(&[200.0, 200.0, 10.0, -5.0]), 0.0);
-    assert_eq!(wheel_load_share(&[0.0; 4]), 0.0, "airborne");
-    assert_eq!(wheel_load_share(&[100.0, f64::NAN, 100.0, 100.0]), 0.0, "a bad reading");
-    assert_eq!(wheel_load_share(&[100.0, f64::INFINITY, 100.0, 100.0]), 0.0);
-    assert_eq!(wheel_load_share(&[]), 1.0, "no wheels: nothing to charge");
+    assert_eq!(wheel_load_share([200.0, 200.0, 10.0, -5.0]), 0.0);
+    assert_eq!(wheel_load_share([0.0; 4]), 0.0, "airborne");
+    assert_eq!(wheel_load_share([100.0, f64::NAN, 100.0, 100.0]), 0.0, "a bad reading");
+    assert_eq!(wheel_load_share([100.0, f64::INFINITY, 100.0, 100.0]), 0.0);
+    assert_eq!(wheel_load_share([0.0; 0]), 1.0, "no wheels: nothing to charge");
 }
 
 #[test]

@@ -663,10 +663,7 @@ impl Env {
                         let base = wqm_models::base_placement(&r.q);
                         target_bearing(&base.rotation, &base.translation, &self.target.translation)
                     },
-                    wheel_load_share: {
-                        let fz: Vec<f64> = r.wheel_normal_force_n.iter().map(|f| f.z).collect();
-                        wheel_load_share(&fz)
-                    },
+                    wheel_load_share: wheel_load_share(r.wheel_normal_force_n.iter().map(|f| f.z)),
                 });
                 self.info.terms.add(&terms);
                 terms.total
