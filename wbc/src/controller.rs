@@ -73,6 +73,9 @@ pub struct WbcStatus {
     /// The trunk reference of the tick: world x and y (m), yaw (rad), their rates (m/s, rad/s),
     /// `[x, y, yaw, vx, vy, yaw_rate]`.
     pub trunk_reference: [f64; 6],
+    /// The weight of the centre-of-mass task this tick (`com.weight`, or on the way to
+    /// `com.weight_beyond` for a target beyond the arm's reach).
+    pub com_weight: f64,
 
     /// The hierarchy levels that failed, and how, when the outcome is `Truncated`
     /// (`"QP 2: MaxIterations"`, several joined by `"; "`).
@@ -97,6 +100,7 @@ impl Default for WbcStatus {
             residuals: [0.0; N_TASKS],
             skidding: false,
             trunk_reference: [0.0; 6],
+            com_weight: 0.0,
             truncated: None,
             fallback: None,
         }
@@ -334,6 +338,12 @@ impl WbcController {
             weights[kind as usize] = kind.weight(&self.settings) * scale;
             active[kind as usize] = scale > 0.0;
         }
+        if self.settings.com.weight_beyond.is_some() {
+            let base = self.tick.base.world_from_frame.translation.xy();
+            let weight = self.settings.com.weight_at((command.world_from_target.translation.xy() - base).norm());
+            weights[TaskKind::Com as usize] = weight * TaskKind::Com.phase_scale(&refs, self.settings.hqp.activation_min);
+        }
+        self.status.com_weight = weights[TaskKind::Com as usize];
 
         // Solve.
         let mut iterations = 0;

@@ -335,11 +335,46 @@ pub struct ComSettings {
     /// Weight in the weighted QP, and within its level of the hierarchy if a level names it
     /// (default 30).
     pub weight: f64,
+    /// The weight while the target is beyond the arm's reach from where the trunk stands
+    /// (default none: `weight` everywhere). It ramps linearly from `weight` to this over
+    /// `beyond_distance_m` of the target's horizontal distance from the base origin. While the
+    /// robot turns and drives toward a far target, and while the arm reaches out from a trunk
+    /// that has not got there, a higher weight keeps the centre of mass over the wheels; at the
+    /// stance the lower weight keeps the precision. Measured through the policy's PD (the
+    /// imitation's expert, 40 episodes of targets behind, 0.3-1.5 m away): with 300 here, 3
+    /// failed and 30 reached the target, against 8 and 28 with 30 everywhere and 2 and 20 with
+    /// 300 everywhere. A ramp over the target's bearing instead (from 1.0 to 1.4 rad) gave 7
+    /// and 26: the falls come once the trunk has turned, and the target is within the bearing.
+    pub weight_beyond: Option<f64>,
+    /// The horizontal distances at which the ramp to `weight_beyond` starts and ends, m
+    /// (default `[0.8, 1.0]`: the planner's `drive.reach_m` is 1.0 and its stance 0.75 m
+    /// from the target).
+    pub beyond_distance_m: [f64; 2],
 }
 
 impl Default for ComSettings {
     fn default() -> Self {
-        Self { kp: 20.0, kd: 9.0, max_error_m: 0.3, deadband_m: 0.0, weight: 30.0 }
+        Self {
+            kp: 20.0,
+            kd: 9.0,
+            max_error_m: 0.3,
+            deadband_m: 0.0,
+            weight: 30.0,
+            weight_beyond: None,
+            beyond_distance_m: [0.8, 1.0],
+        }
+    }
+}
+
+impl ComSettings {
+    /// The weight for a target at horizontal distance `distance_m` from the base origin.
+    pub fn weight_at(&self, distance_m: f64) -> f64 {
+        let Some(beyond) = self.weight_beyond else {
+            return self.weight;
+        };
+        let [near, far] = self.beyond_distance_m;
+        let s = ((distance_m - near) / (far - near)).clamp(0.0, 1.0);
+        self.weight + s * (beyond - self.weight)
     }
 }
 
@@ -784,6 +819,15 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value > 0"));
             }
         }
+        if let Some(w) = self.com.weight_beyond {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(format!("com.weight_beyond = {w}: expected a finite value >= 0"));
+            }
+        }
+        let [near, far] = self.com.beyond_distance_m;
+        if !(near.is_finite() && far.is_finite() && 0.0 <= near && near < far) {
+            return Err(format!("com.beyond_distance_m = [{near}, {far}]: expected two increasing distances >= 0, m"));
+        }
         if self.skid.exit_yaw_error_rad >= self.skid.enter_yaw_error_rad {
             return Err(format!(
                 "skid.exit_yaw_error_rad = {} must be below skid.enter_yaw_error_rad = {}",
@@ -860,6 +904,21 @@ mod tests {
     fn an_unknown_task_in_the_hierarchy_lists_the_valid_ones() {
         let err = WbcSettings::from_toml_str("[hqp]\nlevels = [[\"ee\"]]\n", "x").unwrap_err().to_string();
         assert!(err.contains("unknown task 'ee'") && err.contains("ee_pose"), "{err}");
+    }
+
+    #[test]
+    fn the_com_weight_beyond_reach_is_checked_and_ramps_with_the_distance() {
+        let err = WbcSettings::from_toml_str("[com]\nweight_beyond = -1.0\n", "x").unwrap_err().to_string();
+        assert!(err.contains("com.weight_beyond"), "{err}");
+        for window in ["[1.0, 0.8]", "[-0.1, 1.0]", "[0.8, 0.8]"] {
+            let err = WbcSettings::from_toml_str(&format!("[com]\nbeyond_distance_m = {window}\n"), "x").unwrap_err().to_string();
+            assert!(err.contains("com.beyond_distance_m") && err.contains("increasing"), "{window}: {err}");
+        }
+        let c = ComSettings { weight: 10.0, weight_beyond: Some(110.0), beyond_distance_m: [1.0, 2.0], ..ComSettings::default() };
+        for (d, w) in [(0.0, 10.0), (1.0, 10.0), (1.5, 60.0), (2.0, 110.0), (5.0, 110.0)] {
+            assert!((c.weight_at(d) - w).abs() < 1e-9, "distance {d}: {} against {w}", c.weight_at(d));
+        }
+        assert_eq!(ComSettings::default().weight_at(3.0), ComSettings::default().weight);
     }
 
     #[test]

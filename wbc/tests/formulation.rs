@@ -773,3 +773,47 @@ fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_erro
     assert!(!moved.is_empty() && moved.iter().all(|&r| r / 2 == moved[0] / 2), "rows moved: {moved:?}");
 }
 
+
+/// One weighted tick from the stand pose toward a target `distance` m from the base origin,
+/// behind the trunk: the controller after it.
+fn tick_toward_distance(settings: WbcSettings, distance: f64) -> WbcController {
+    let robot = Robot::wqm().unwrap();
+    let q = robot.pose_q("stand").unwrap();
+    let v = DVector::zeros(robot.model.nv());
+    let mut ctrl = WbcController::new(&robot, Mode::Weighted, settings).unwrap();
+    let contact = [true; 4];
+    let m = Measurement { t_s: 0.0, q: &q, v: &v, wheel_contact: &contact };
+    ctrl.reset(&m);
+    let base = placements(&robot, &q).o_m_f[robot.ids.base_frame];
+    let at = base.translation + base.rotation * Vector3::new(-distance * 0.8, distance * 0.6, 0.0);
+    let target = SE3::new(base.rotation, Vector3::new(at.x, at.y, 0.6));
+    let mut tau = vec![0.0; 22];
+    let status = ctrl.control(&m, &EeCommand { world_from_target: target, eps_ref: 0.3 }, &mut tau);
+    assert_eq!(status, ControlStatus::Ok, "{:?}", ctrl.status());
+    ctrl
+}
+
+#[test]
+fn the_com_weight_ramps_to_its_value_beyond_reach_with_the_targets_distance_and_is_flat_by_default() {
+    let mut s = untimed();
+    s.com.weight = 30.0;
+    s.com.weight_beyond = Some(300.0);
+    s.com.beyond_distance_m = [0.8, 1.0];
+    for (distance, expected) in [(0.4, 30.0), (0.8, 30.0), (0.9, 165.0), (1.0, 300.0), (1.4, 300.0)] {
+        let ctrl = tick_toward_distance(s.clone(), distance);
+        let w = ctrl.status().com_weight;
+        assert!((w - expected).abs() < 1e-9, "distance {distance}: com weight {w}, expected {expected}");
+    }
+    // Without weight_beyond the weight is com.weight at every distance.
+    for distance in [0.4, 0.9, 1.4] {
+        assert_eq!(tick_toward_distance(untimed(), distance).status().com_weight, WbcSettings::default().com.weight);
+    }
+    // The weight is the one the QP solves with: a far target gives another solution.
+    let flat = tick_toward_distance(untimed(), 1.2);
+    let mut beyond = untimed();
+    beyond.com.weight_beyond = Some(300.0);
+    let heavy = tick_toward_distance(beyond, 1.2);
+    let nv = Robot::wqm().unwrap().model.nv();
+    let dv = (flat.solution().rows(0, nv) - heavy.solution().rows(0, nv)).norm();
+    assert!(dv > 1e-6, "the weight beyond reach left the accelerations alone ({dv})");
+}
