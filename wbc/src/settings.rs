@@ -481,6 +481,22 @@ pub struct SkidSettings {
     /// Below this slip speed the friction direction blends into the one the turn asks for,
     /// m/s (default 0.05).
     pub min_slip_speed_mps: f64,
+    /// Sliding starts only while the base's horizontal speed is at most this, m/s (default
+    /// none: at any speed). A trunk whose heading drifts by `enter_yaw_error_rad` while it
+    /// drives to the stance otherwise starts sliding at speed, with the drive task off: the
+    /// weighted controller tipped over so in `random_around`'s trial 84 of seed 0 (its heading
+    /// 17 degrees off after the turn, at 0.5 m/s). A turn at the stance (the robot slowed
+    /// down) still slides. Once sliding, the speed does not end it. Measured at 0.2 against
+    /// none (seed 0, decimation 4): `random_around` (200 trials) the weighted controller 99.5 %
+    /// success against 99.0 % (trial 84 reached), the hierarchy 100 % both, the errors
+    /// unchanged; `loco_mani` (20 trials) the hierarchy 85 % against 70 %, the weighted
+    /// controller 80 % both. But the weighted controller's quarter turn (the closed-loop test
+    /// `wqp_reaches_a_target_three_metres_to_the_side_by_turning`) then hits the ground with
+    /// the EE at 10.1 s from the stand pose: its turn back to the gripper's heading starts
+    /// while the trunk still moves. At 0.4 the quarter turn succeeds from the test's three
+    /// starts, 4.4 cm and 0.036 rad off at the end against 1.0-1.1 cm and 0.014 rad. So it is
+    /// not the default yet.
+    pub max_entry_speed_mps: Option<f64>,
 }
 
 impl SkidSettings {
@@ -508,6 +524,7 @@ impl Default for SkidSettings {
             spin_gain: 20.0,
             spin_weight: 1.0,
             min_slip_speed_mps: 0.05,
+            max_entry_speed_mps: None,
         }
     }
 }
@@ -819,6 +836,11 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value > 0"));
             }
         }
+        if let Some(v) = self.skid.max_entry_speed_mps {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("skid.max_entry_speed_mps = {v}: expected a finite speed >= 0, m/s"));
+            }
+        }
         if let Some(w) = self.com.weight_beyond {
             if !(w.is_finite() && w >= 0.0) {
                 return Err(format!("com.weight_beyond = {w}: expected a finite value >= 0"));
@@ -927,6 +949,8 @@ mod tests {
         assert!(err.contains("contact.friction"), "{err}");
         let err = WbcSettings::from_toml_str("[contact]\nnormal_force_max_n = 1.0\n", "x").unwrap_err().to_string();
         assert!(err.contains("normal_force_max_n"), "{err}");
+        let err = WbcSettings::from_toml_str("[skid]\nmax_entry_speed_mps = -0.1\n", "x").unwrap_err().to_string();
+        assert!(err.contains("skid.max_entry_speed_mps") && err.contains(">= 0"), "{err}");
     }
 
     #[test]

@@ -64,10 +64,12 @@ impl Skid {
         let yaw = yaw_of(&base.world_from_frame.rotation);
         let remaining = plan.filter(|p| p.drives).map_or(0.0, |p| wrap_angle(p.stance_yaw - yaw).abs());
         let any_contact = tick.contacts.iter().any(|c| c.active);
+        let was_sliding = self.sliding;
+        let slow = s.max_entry_speed_mps.is_none_or(|v| base.twist.fixed_rows::<2>(0).norm() <= v);
         self.sliding = s.enabled
             && any_contact
             && refs.phase_d >= s.min_phase_d
-            && if self.sliding { remaining > s.exit_yaw_error_rad } else { remaining > s.enter_yaw_error_rad };
+            && if was_sliding { remaining > s.exit_yaw_error_rad } else { remaining > s.enter_yaw_error_rad && slow };
         if !self.sliding {
             self.reset();
             return;
@@ -209,6 +211,36 @@ mod tests {
         skid.update(&robot, &s, &tick, &refs, Some(&plan(3.0)));
         assert_eq!(skid.yaw_rate_ref, s.max_yaw_rate_rad_s);
         assert!(skid.wheel_speed_ref.iter().all(|w| w.abs() <= s.max_wheel_speed_rad_s));
+    }
+
+    /// The tick data of the stand pose with the base moving at `speed` m/s along x.
+    fn moving_tick(robot: &Robot, speed: f64) -> TickData {
+        let q = robot.pose_q("stand").unwrap();
+        let mut v = nalgebra::DVector::zeros(robot.model.nv());
+        v[0] = speed;
+        let mut tick = TickData::new(robot).unwrap();
+        tick.update(robot, &q, &v, &[true; 4]).unwrap();
+        tick
+    }
+
+    #[test]
+    fn with_an_entry_speed_a_moving_trunk_keeps_rolling_and_a_sliding_one_keeps_sliding() {
+        let (robot, _, refs) = setup();
+        let (still, moving) = (moving_tick(&robot, 0.0), moving_tick(&robot, 0.5));
+        assert!((moving.base.twist.fixed_rows::<2>(0).norm() - 0.5).abs() < 1e-9);
+        let turn = plan(1.0);
+        // Without the limit (the default) the turn slides at any speed.
+        let mut skid = Skid::new(4);
+        skid.update(&robot, &SkidSettings::default(), &moving, &refs, Some(&turn));
+        assert!(skid.sliding);
+        let s = SkidSettings { max_entry_speed_mps: Some(0.2), ..SkidSettings::default() };
+        let mut skid = Skid::new(4);
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(!skid.sliding, "entered at 0.5 m/s with a limit of 0.2");
+        skid.update(&robot, &s, &still, &refs, Some(&turn));
+        assert!(skid.sliding, "standing");
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(skid.sliding, "the speed does not end a turn");
     }
 
     #[test]
