@@ -42,6 +42,10 @@ fn benches(c: &mut Criterion) {
         // Skid steering: every wheel slides (Coulomb friction rows, wheel speed task).
         ("wqp_sliding", Mode::Weighted, false, None, behind),
         ("wqp_sliding_clarabel", Mode::Weighted, false, None, behind),
+        // The same tick with the centre-of-mass weight raised for the far target
+        // (`com.weight_beyond`) and sliding entered only from a slow trunk
+        // (`skid.max_entry_speed_mps`).
+        ("wqp_sliding_com_beyond", Mode::Weighted, false, None, behind),
         // The hierarchy on the same tick: one weighted QP (`skid.hierarchy_turns`, default),
         // or its levels with sliding contacts.
         ("hqp_sliding", Mode::Hierarchical, false, None, behind),
@@ -68,6 +72,10 @@ fn benches(c: &mut Criterion) {
         let clarabel = rebuild || name.ends_with("_clarabel");
         s.solver.direct_first = !clarabel;
         s.hqp.speculative_first_level = name != "hqp_full_first_level";
+        if name == "wqp_sliding_com_beyond" {
+            s.com.weight_beyond = Some(300.0);
+            s.skid.max_entry_speed_mps = Some(0.4);
+        }
         if name == "hqp_sliding_levels" {
             s.skid.hierarchy_turns = wqm_wbc::HierarchyTurns::Levels;
         }
@@ -85,6 +93,10 @@ fn benches(c: &mut Criterion) {
                 counts.1 += ctrl.status().qps;
             })
         });
+        // A bench the command line's filter left out has not ticked: nothing to check.
+        if k == 0 {
+            continue;
+        }
         // The bench measures what its name says.
         let st = ctrl.status();
         assert_eq!(st.skidding, name.contains("_sliding"), "{name}: skidding {}", st.skidding);

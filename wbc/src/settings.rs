@@ -493,9 +493,9 @@ pub struct SkidSettings {
     /// controller 80 % both. But the weighted controller's quarter turn (the closed-loop test
     /// `wqp_reaches_a_target_three_metres_to_the_side_by_turning`) then hits the ground with
     /// the EE at 10.1 s from the stand pose: its turn back to the gripper's heading starts
-    /// while the trunk still moves. At 0.4 the quarter turn succeeds from the test's three
-    /// starts, 4.4 cm and 0.036 rad off at the end against 1.0-1.1 cm and 0.014 rad. So it is
-    /// not the default yet.
+    /// while the trunk still moves. At 0.4 the two scenarios give the same figures as at 0.2,
+    /// and the quarter turn succeeds from the test's three starts, but 4.4 cm and 0.036 rad
+    /// off at the end against 1.0-1.1 cm and 0.014 rad. So it is not the default yet.
     pub max_entry_speed_mps: Option<f64>,
 }
 
