@@ -331,17 +331,16 @@ impl WbcController {
                 fill_task(kind, &inp, r0, &mut self.task_rows.a, &mut self.task_rows.b);
             }
         }
+        // The centre-of-mass weight depends on how far the target is (`com.weight_beyond`).
+        let base_xy = self.tick.base.world_from_frame.translation.xy();
+        let com_weight = self.settings.com.weight_at((command.world_from_target.translation.xy() - base_xy).norm());
         let mut weights = [0.0; N_TASKS];
         let mut active = [true; N_TASKS];
         for kind in TaskKind::ALL {
             let scale = kind.phase_scale(&refs, self.settings.hqp.activation_min);
-            weights[kind as usize] = kind.weight(&self.settings) * scale;
+            let weight = if kind == TaskKind::Com { com_weight } else { kind.weight(&self.settings) };
+            weights[kind as usize] = weight * scale;
             active[kind as usize] = scale > 0.0;
-        }
-        if self.settings.com.weight_beyond.is_some() {
-            let base = self.tick.base.world_from_frame.translation.xy();
-            let weight = self.settings.com.weight_at((command.world_from_target.translation.xy() - base).norm());
-            weights[TaskKind::Com as usize] = weight * TaskKind::Com.phase_scale(&refs, self.settings.hqp.activation_min);
         }
         self.status.com_weight = weights[TaskKind::Com as usize];
 
