@@ -773,7 +773,6 @@ fn a_trunk_yaw_acceleration_carrying_the_wheels_along_is_no_wheel_placement_erro
     assert!(!moved.is_empty() && moved.iter().all(|&r| r / 2 == moved[0] / 2), "rows moved: {moved:?}");
 }
 
-
 /// One weighted tick from the stand pose toward a target `distance` m from the base origin,
 /// behind the trunk: the controller after it.
 fn tick_toward_distance(settings: WbcSettings, distance: f64) -> WbcController {
