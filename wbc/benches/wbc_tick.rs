@@ -43,8 +43,7 @@ fn benches(c: &mut Criterion) {
         ("wqp_sliding", Mode::Weighted, false, None, behind),
         ("wqp_sliding_clarabel", Mode::Weighted, false, None, behind),
         // The same tick with the centre-of-mass weight raised for the far target
-        // (`com.weight_beyond`) and sliding entered only from a slow trunk
-        // (`skid.max_entry_speed_mps`).
+        // (`com.weight_beyond`).
         ("wqp_sliding_com_beyond", Mode::Weighted, false, None, behind),
         // The hierarchy on the same tick: one weighted QP (`skid.hierarchy_turns`, default),
         // or its levels with sliding contacts.
@@ -74,7 +73,6 @@ fn benches(c: &mut Criterion) {
         s.hqp.speculative_first_level = name != "hqp_full_first_level";
         if name == "wqp_sliding_com_beyond" {
             s.com.weight_beyond = Some(300.0);
-            s.skid.max_entry_speed_mps = Some(0.4);
         }
         if name == "hqp_sliding_levels" {
             s.skid.hierarchy_turns = wqm_wbc::HierarchyTurns::Levels;

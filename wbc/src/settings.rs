@@ -482,21 +482,29 @@ pub struct SkidSettings {
     /// m/s (default 0.05).
     pub min_slip_speed_mps: f64,
     /// Sliding starts only while the base's horizontal speed is at most this, m/s (default
-    /// none: at any speed). A trunk whose heading drifts by `enter_yaw_error_rad` while it
-    /// drives to the stance otherwise starts sliding at speed, with the drive task off: the
-    /// weighted controller tipped over so in `random_around`'s trial 84 of seed 0 (its heading
-    /// 17 degrees off after the turn, at 0.5 m/s). A turn at the stance (the robot slowed
-    /// down) still slides. Once sliding, the speed does not end it. Measured at 0.2 against
-    /// none (seed 0, decimation 4): `random_around` (200 trials) the weighted controller 99.5 %
-    /// success against 99.0 % (trial 84 reached), the hierarchy 100 % both, the errors
-    /// unchanged; `loco_mani` (20 trials) the hierarchy 85 % against 70 %, the weighted
-    /// controller 80 % both. But the weighted controller's quarter turn (the closed-loop test
-    /// `wqp_reaches_a_target_three_metres_to_the_side_by_turning`) then hits the ground with
-    /// the EE at 10.1 s from the stand pose: its turn back to the gripper's heading starts
-    /// while the trunk still moves. At 0.4 the two scenarios give the same figures as at 0.2,
-    /// and the quarter turn succeeds from the test's three starts, but 4.4 cm and 0.036 rad
-    /// off at the end against 1.0-1.1 cm and 0.014 rad. So it is not the default yet.
+    /// 0.6; `None`: at any speed). Once sliding, the speed does not end it. A turn entered at
+    /// speed gives up the translation the rolling wheels hold: with the hierarchy in
+    /// `loco_mani` the trunk sprints after a turn that lagged its schedule, its heading
+    /// overshoots by `enter_yaw_error_rad`, and sliding started again at 0.7-1.5 m/s fell (4 of
+    /// 20 trials of seed 0). The turn the plan asks for at its stance starts below it (the
+    /// weighted quarter turn of the closed-loop tests at 0.45 m/s). Measured, seed 0,
+    /// decimation 4, against none: `loco_mani` the hierarchy 85 % against 70 %, the weighted
+    /// controller 80 % both; `random_around` (200 trials) unchanged (the hierarchy 100 %, the
+    /// weighted controller 99.0 %). At 0.2 the quarter turn's turn at the stance waits, and
+    /// the EE then hits the ground; at 0.4 it ends 4.4 cm off against 1.0-1.1 cm.
     pub max_entry_speed_mps: Option<f64>,
+    /// Sliding starts only while the base's horizontal velocity is within this of its
+    /// reference's (`References::trunk_velocity_xy`), m/s (default 0.25; `inf` in TOML: at any
+    /// velocity). Once sliding, the error does not end it. A trunk off its velocity reference
+    /// is pushed by something the plan did not ask for, and a sliding turn then gives up the
+    /// translation the rolling wheels still hold: the weighted controller tipped over so in
+    /// `random_around`'s trial 84 of seed 0, where the arm's reach moved the trunk at 0.5 m/s
+    /// past its standing reference and its heading 17 degrees off. A turn the plan asks for
+    /// while the trunk follows its reference, moving or not, still slides (the quarter turn's
+    /// at its stance: 0.45 m/s against a reference of 0.28, 0.19 m/s off). With the feedback
+    /// trunk reference (zero velocity) it is a second limit on the speed. Measured with both
+    /// defaults against neither in the policies' README ("A turn entered at speed").
+    pub max_entry_velocity_error_mps: f64,
 }
 
 impl SkidSettings {
@@ -524,7 +532,8 @@ impl Default for SkidSettings {
             spin_gain: 20.0,
             spin_weight: 1.0,
             min_slip_speed_mps: 0.05,
-            max_entry_speed_mps: None,
+            max_entry_speed_mps: Some(0.6),
+            max_entry_velocity_error_mps: 0.25,
         }
     }
 }
@@ -841,6 +850,10 @@ impl WbcSettings {
                 return Err(format!("skid.max_entry_speed_mps = {v}: expected a finite speed >= 0, m/s"));
             }
         }
+        let v = self.skid.max_entry_velocity_error_mps;
+        if !(v >= 0.0) {
+            return Err(format!("skid.max_entry_velocity_error_mps = {v}: expected a speed >= 0 (inf: no limit), m/s"));
+        }
         if let Some(w) = self.com.weight_beyond {
             if !(w.is_finite() && w >= 0.0) {
                 return Err(format!("com.weight_beyond = {w}: expected a finite value >= 0"));
@@ -951,6 +964,12 @@ mod tests {
         assert!(err.contains("normal_force_max_n"), "{err}");
         let err = WbcSettings::from_toml_str("[skid]\nmax_entry_speed_mps = -0.1\n", "x").unwrap_err().to_string();
         assert!(err.contains("skid.max_entry_speed_mps") && err.contains(">= 0"), "{err}");
+        for bad in ["-0.1", "nan"] {
+            let err = WbcSettings::from_toml_str(&format!("[skid]\nmax_entry_velocity_error_mps = {bad}\n"), "x").unwrap_err().to_string();
+            assert!(err.contains("skid.max_entry_velocity_error_mps") && err.contains(">= 0"), "{bad}: {err}");
+        }
+        let off = WbcSettings::from_toml_str("[skid]\nmax_entry_velocity_error_mps = inf\n", "x").unwrap();
+        assert_eq!(off.skid.max_entry_velocity_error_mps, f64::INFINITY);
     }
 
     #[test]

@@ -65,7 +65,9 @@ impl Skid {
         let remaining = plan.filter(|p| p.drives).map_or(0.0, |p| wrap_angle(p.stance_yaw - yaw).abs());
         let any_contact = tick.contacts.iter().any(|c| c.active);
         let was_sliding = self.sliding;
-        let slow = s.max_entry_speed_mps.is_none_or(|v| base.twist.fixed_rows::<2>(0).norm() <= v);
+        let velocity = base.twist.fixed_rows::<2>(0);
+        let slow = s.max_entry_speed_mps.is_none_or(|v| velocity.norm() <= v)
+            && (velocity - refs.trunk_velocity_xy).norm() <= s.max_entry_velocity_error_mps;
         self.sliding = s.enabled
             && any_contact
             && refs.phase_d >= s.min_phase_d
@@ -229,11 +231,12 @@ mod tests {
         let (still, moving) = (moving_tick(&robot, 0.0), moving_tick(&robot, 0.5));
         assert!((moving.base.twist.fixed_rows::<2>(0).norm() - 0.5).abs() < 1e-9);
         let turn = plan(1.0);
-        // Without the limit (the default) the turn slides at any speed.
+        // Without either limit the turn slides at any speed.
+        let free = SkidSettings { max_entry_speed_mps: None, max_entry_velocity_error_mps: f64::INFINITY, ..SkidSettings::default() };
         let mut skid = Skid::new(4);
-        skid.update(&robot, &SkidSettings::default(), &moving, &refs, Some(&turn));
+        skid.update(&robot, &free, &moving, &refs, Some(&turn));
         assert!(skid.sliding);
-        let s = SkidSettings { max_entry_speed_mps: Some(0.2), ..SkidSettings::default() };
+        let s = SkidSettings { max_entry_speed_mps: Some(0.2), ..free };
         let mut skid = Skid::new(4);
         skid.update(&robot, &s, &moving, &refs, Some(&turn));
         assert!(!skid.sliding, "entered at 0.5 m/s with a limit of 0.2");
@@ -241,6 +244,36 @@ mod tests {
         assert!(skid.sliding, "standing");
         skid.update(&robot, &s, &moving, &refs, Some(&turn));
         assert!(skid.sliding, "the speed does not end a turn");
+    }
+
+    #[test]
+    fn by_default_a_trunk_off_its_velocity_reference_or_fast_keeps_rolling_and_one_that_follows_it_slides() {
+        let (robot, _, mut refs) = setup();
+        let moving = moving_tick(&robot, 0.5);
+        let turn = plan(1.0);
+        let s = SkidSettings::default();
+        assert_eq!((s.max_entry_speed_mps, s.max_entry_velocity_error_mps), (Some(0.6), 0.25));
+        // 0.5 m/s against a standing reference: 0.5 m/s off it, beyond the default 0.25.
+        let mut skid = Skid::new(4);
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(!skid.sliding, "entered 0.5 m/s off the reference");
+        // The same speed with a reference driving at 0.4 m/s along x: 0.1 off, it slides.
+        refs.trunk_velocity_xy = Vector2::new(0.4, 0.0);
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(skid.sliding, "0.1 m/s off the reference");
+        // Once sliding, the error does not end the turn.
+        refs.trunk_velocity_xy = Vector2::new(-0.5, 0.0);
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(skid.sliding, "the velocity error does not end a turn");
+        // The same speed across the reference's direction: 0.64 m/s off it.
+        let mut skid = Skid::new(4);
+        refs.trunk_velocity_xy = Vector2::new(0.0, 0.4);
+        skid.update(&robot, &s, &moving, &refs, Some(&turn));
+        assert!(!skid.sliding, "0.64 m/s off a reference across the motion");
+        // On the reference but faster than the entry speed: it keeps rolling.
+        refs.trunk_velocity_xy = Vector2::new(0.8, 0.0);
+        skid.update(&robot, &s, &moving_tick(&robot, 0.8), &refs, Some(&turn));
+        assert!(!skid.sliding, "entered at 0.8 m/s");
     }
 
     #[test]
