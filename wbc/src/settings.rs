@@ -851,7 +851,7 @@ impl WbcSettings {
             }
         }
         let v = self.skid.max_entry_velocity_error_mps;
-        if !(v >= 0.0) {
+        if v.is_nan() || v < 0.0 {
             return Err(format!("skid.max_entry_velocity_error_mps = {v}: expected a speed >= 0 (inf: no limit), m/s"));
         }
         if let Some(w) = self.com.weight_beyond {
