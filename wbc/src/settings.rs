@@ -485,8 +485,8 @@ pub struct SkidSettings {
     /// 0.6; `None`: at any speed). Once sliding, the speed does not end it. A turn entered at
     /// speed gives up the translation the rolling wheels hold: with the hierarchy in
     /// `loco_mani` the trunk sprints after a turn that lagged its schedule, its heading
-    /// overshoots by `enter_yaw_error_rad`, and sliding started again at 0.7-1.5 m/s fell (4 of
-    /// 20 trials of seed 0). The turn the plan asks for at its stance starts below it (the
+    /// overshoots by `enter_yaw_error_rad`, and sliding that starts again at 0.7-1.5 m/s made
+    /// it fall in 4 of the 20 trials of seed 0. The turn the plan asks for at its stance starts below it (the
     /// weighted quarter turn of the closed-loop tests at 0.45 m/s). Measured, seed 0,
     /// decimation 4, against none: `loco_mani` the hierarchy 85 % against 70 %, the weighted
     /// controller 80 % both; `random_around` (200 trials) unchanged (the hierarchy 100 %, the
@@ -498,12 +498,13 @@ pub struct SkidSettings {
     /// velocity). Once sliding, the error does not end it. A trunk off its velocity reference
     /// is pushed by something the plan did not ask for, and a sliding turn then gives up the
     /// translation the rolling wheels still hold: the weighted controller tipped over so in
-    /// `random_around`'s trial 84 of seed 0, where the arm's reach moved the trunk at 0.5 m/s
-    /// past its standing reference and its heading 17 degrees off. A turn the plan asks for
+    /// `random_around`'s trial 84 of seed 0, where the arm's reach pushed the trunk to 0.5 m/s
+    /// against a reference of 0.07 m/s and turned it by 0.3 rad. A turn the plan asks for
     /// while the trunk follows its reference, moving or not, still slides (the quarter turn's
     /// at its stance: 0.45 m/s against a reference of 0.28, 0.19 m/s off). With the feedback
     /// trunk reference (zero velocity) it is a second limit on the speed. Measured with both
-    /// defaults against neither in the policies' README ("A turn entered at speed").
+    /// defaults against neither in the policies' README ("The turn's entry off the trunk's
+    /// velocity reference").
     pub max_entry_velocity_error_mps: f64,
 }
 
