@@ -482,7 +482,7 @@ pub struct SkidSettings {
     /// m/s (default 0.05).
     pub min_slip_speed_mps: f64,
     /// Sliding starts only while the base's horizontal speed is at most this, m/s (default
-    /// 0.6; `None`: at any speed). Once sliding, the speed does not end it. A turn entered at
+    /// 0.6; `inf` in TOML: at any speed). Once sliding, the speed does not end it. A turn entered at
     /// speed gives up the translation the rolling wheels hold: with the hierarchy in
     /// `loco_mani` the trunk sprints after a turn that lagged its schedule, its heading
     /// overshoots by `enter_yaw_error_rad`, and sliding that starts again at 0.7-1.5 m/s made
@@ -492,7 +492,7 @@ pub struct SkidSettings {
     /// controller 80 % both; `random_around` (200 trials) unchanged (the hierarchy 100 %, the
     /// weighted controller 99.0 %). At 0.2 the quarter turn's turn at the stance waits, and
     /// the EE then hits the ground; at 0.4 it ends 4.4 cm off against 1.0-1.1 cm.
-    pub max_entry_speed_mps: Option<f64>,
+    pub max_entry_speed_mps: f64,
     /// Sliding starts only while the base's horizontal velocity is within this of its
     /// reference's (`References::trunk_velocity_xy`), m/s (default 0.25; `inf` in TOML: at any
     /// velocity). Once sliding, the error does not end it. A trunk off its velocity reference
@@ -533,7 +533,7 @@ impl Default for SkidSettings {
             spin_gain: 20.0,
             spin_weight: 1.0,
             min_slip_speed_mps: 0.05,
-            max_entry_speed_mps: Some(0.6),
+            max_entry_speed_mps: 0.6,
             max_entry_velocity_error_mps: 0.25,
         }
     }
@@ -846,14 +846,13 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value > 0"));
             }
         }
-        if let Some(v) = self.skid.max_entry_speed_mps {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("skid.max_entry_speed_mps = {v}: expected a finite speed >= 0, m/s"));
+        for (name, v) in [
+            ("skid.max_entry_speed_mps", self.skid.max_entry_speed_mps),
+            ("skid.max_entry_velocity_error_mps", self.skid.max_entry_velocity_error_mps),
+        ] {
+            if v.is_nan() || v < 0.0 {
+                return Err(format!("{name} = {v}: expected a speed >= 0 (inf: no limit), m/s"));
             }
-        }
-        let v = self.skid.max_entry_velocity_error_mps;
-        if v.is_nan() || v < 0.0 {
-            return Err(format!("skid.max_entry_velocity_error_mps = {v}: expected a speed >= 0 (inf: no limit), m/s"));
         }
         if let Some(w) = self.com.weight_beyond {
             if !(w.is_finite() && w >= 0.0) {
@@ -963,14 +962,14 @@ mod tests {
         assert!(err.contains("contact.friction"), "{err}");
         let err = WbcSettings::from_toml_str("[contact]\nnormal_force_max_n = 1.0\n", "x").unwrap_err().to_string();
         assert!(err.contains("normal_force_max_n"), "{err}");
-        let err = WbcSettings::from_toml_str("[skid]\nmax_entry_speed_mps = -0.1\n", "x").unwrap_err().to_string();
-        assert!(err.contains("skid.max_entry_speed_mps") && err.contains(">= 0"), "{err}");
-        for bad in ["-0.1", "nan"] {
-            let err = WbcSettings::from_toml_str(&format!("[skid]\nmax_entry_velocity_error_mps = {bad}\n"), "x").unwrap_err().to_string();
-            assert!(err.contains("skid.max_entry_velocity_error_mps") && err.contains(">= 0"), "{bad}: {err}");
+        for key in ["max_entry_speed_mps", "max_entry_velocity_error_mps"] {
+            for bad in ["-0.1", "nan"] {
+                let err = WbcSettings::from_toml_str(&format!("[skid]\n{key} = {bad}\n"), "x").unwrap_err().to_string();
+                assert!(err.contains(&format!("skid.{key}")) && err.contains(">= 0"), "{key} = {bad}: {err}");
+            }
         }
-        let off = WbcSettings::from_toml_str("[skid]\nmax_entry_velocity_error_mps = inf\n", "x").unwrap();
-        assert_eq!(off.skid.max_entry_velocity_error_mps, f64::INFINITY);
+        let off = WbcSettings::from_toml_str("[skid]\nmax_entry_speed_mps = inf\nmax_entry_velocity_error_mps = inf\n", "x").unwrap();
+        assert_eq!((off.skid.max_entry_speed_mps, off.skid.max_entry_velocity_error_mps), (f64::INFINITY, f64::INFINITY));
     }
 
     #[test]

@@ -66,7 +66,7 @@ impl Skid {
         let any_contact = tick.contacts.iter().any(|c| c.active);
         let was_sliding = self.sliding;
         let velocity = base.twist.fixed_rows::<2>(0);
-        let slow = s.max_entry_speed_mps.is_none_or(|v| velocity.norm() <= v)
+        let slow = velocity.norm() <= s.max_entry_speed_mps
             && (velocity - refs.trunk_velocity_xy).norm() <= s.max_entry_velocity_error_mps;
         self.sliding = s.enabled
             && any_contact
@@ -232,11 +232,11 @@ mod tests {
         assert!((moving.base.twist.fixed_rows::<2>(0).norm() - 0.5).abs() < 1e-9);
         let turn = plan(1.0);
         // Without either limit the turn slides at any speed.
-        let free = SkidSettings { max_entry_speed_mps: None, max_entry_velocity_error_mps: f64::INFINITY, ..SkidSettings::default() };
+        let free = SkidSettings { max_entry_speed_mps: f64::INFINITY, max_entry_velocity_error_mps: f64::INFINITY, ..SkidSettings::default() };
         let mut skid = Skid::new(4);
         skid.update(&robot, &free, &moving, &refs, Some(&turn));
         assert!(skid.sliding);
-        let s = SkidSettings { max_entry_speed_mps: Some(0.2), ..free };
+        let s = SkidSettings { max_entry_speed_mps: 0.2, ..free };
         let mut skid = Skid::new(4);
         skid.update(&robot, &s, &moving, &refs, Some(&turn));
         assert!(!skid.sliding, "entered at 0.5 m/s with a limit of 0.2");
@@ -252,7 +252,7 @@ mod tests {
         let moving = moving_tick(&robot, 0.5);
         let turn = plan(1.0);
         let s = SkidSettings::default();
-        assert_eq!((s.max_entry_speed_mps, s.max_entry_velocity_error_mps), (Some(0.6), 0.25));
+        assert_eq!((s.max_entry_speed_mps, s.max_entry_velocity_error_mps), (0.6, 0.25));
         // 0.5 m/s against a standing reference: 0.5 m/s off it, beyond the default 0.25.
         let mut skid = Skid::new(4);
         skid.update(&robot, &s, &moving, &refs, Some(&turn));
