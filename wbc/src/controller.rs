@@ -195,16 +195,19 @@ impl WbcController {
         };
         let nj = model.joints().len();
         let constants = TaskConstants::new(robot)?;
+        let skid_allowed = if mode == Mode::Weighted { settings.skid.enabled } else { settings.skid.in_hierarchy().is_some() };
+        let planner = Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base);
+        let planner = if skid_allowed && settings.skid.drive_waits { planner.with_turn_wait() } else { planner };
         Ok(Self {
             name: match mode {
                 Mode::Weighted => "wqp".to_string(),
                 Mode::Hierarchical => "hqp".to_string(),
             },
             robot: robot.clone(),
-            planner: Planner::new(settings.drive.clone(), settings.ee.clone(), phase).with_nominal_ee_rotation(constants.ee_in_base),
+            planner,
             constants,
             skid: Skid::new(robot.ids.wheel.len()),
-            skid_allowed: if mode == Mode::Weighted { settings.skid.enabled } else { settings.skid.in_hierarchy().is_some() },
+            skid_allowed,
             tick: TickData::new(robot)?,
             task_rows,
             problem,
@@ -280,6 +283,7 @@ impl WbcController {
     fn references(&mut self, t_s: f64, command: &EeCommand) -> References {
         let (sum, count) = self.tick.contacts.iter().filter(|c| c.active).fold((0.0, 0usize), |(s, n), c| (s + c.point.z, n + 1));
         let ground = if count == 0 { None } else { Some(sum / count as f64) };
+        self.planner.set_sliding(self.skid.sliding);
         self.planner.update(t_s, &self.tick.base.world_from_frame, command, ground)
     }
 

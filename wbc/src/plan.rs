@@ -111,9 +111,15 @@ pub struct Planner {
     ee_velocity: Vector6<f64>,
     ee_acceleration: Vector6<f64>,
     trunk_xy: Vector2<f64>,
+    /// Velocity of the rate-limited trunk position reference, m/s.
+    trunk_velocity: Vector2<f64>,
     trunk_yaw: f64,
     ground_z: f64,
     ee_nominal: Matrix3<f64>,
+    /// The scheduled drive waits while the wheels slide ([`Planner::with_turn_wait`]).
+    drive_waits: bool,
+    /// The wheels slid on the last tick ([`Planner::set_sliding`]).
+    sliding: bool,
 }
 
 impl Planner {
@@ -129,10 +135,30 @@ impl Planner {
             ee_velocity: Vector6::zeros(),
             ee_acceleration: Vector6::zeros(),
             trunk_xy: Vector2::zeros(),
+            trunk_velocity: Vector2::zeros(),
             trunk_yaw: 0.0,
             ground_z: 0.0,
             ee_nominal: Matrix3::identity(),
+            drive_waits: false,
+            sliding: false,
         }
+    }
+
+    /// Lets the scheduled drive wait for its turn (`skid.drive_waits`): while the wheels slide
+    /// ([`Planner::set_sliding`]), the trunk position reference holds still instead of running
+    /// on along the schedule; after the turn it moves on toward the schedule's point at up to
+    /// `drive.max_speed_mps`, speeding up by at most `drive.max_acceleration_mps2`. A turn
+    /// that lags its schedule then no longer leaves the
+    /// reference up to a metre ahead, for the trunk to sprint after once its heading comes
+    /// round. The turn's yaw reference is not held.
+    pub fn with_turn_wait(mut self) -> Self {
+        self.drive_waits = true;
+        self
+    }
+
+    /// Whether the wheels slid on the last tick (skid steering), for [`Planner::with_turn_wait`].
+    pub fn set_sliding(&mut self, sliding: bool) {
+        self.sliding = sliding;
     }
 
     /// Sets the EE orientation in the trunk frame at the stand pose (default identity): a
@@ -193,6 +219,7 @@ impl Planner {
         if jumped || self.plan.is_none() {
             self.plan = Some(self.make_plan(&base_xy, base_yaw, &target, command.eps_ref));
             self.trunk_xy = base_xy;
+            self.trunk_velocity = Vector2::zeros();
             self.trunk_yaw = base_yaw;
             self.ee_velocity = Vector6::zeros();
             self.ee_acceleration = Vector6::zeros();
@@ -245,7 +272,27 @@ impl Planner {
         let prev_yaw = self.trunk_yaw;
         let step = goal_xy - self.trunk_xy;
         let max_step = self.drive.max_speed_mps * dt;
-        self.trunk_xy += if step.norm() > max_step && step.norm() > 0.0 { step * (max_step / step.norm()) } else { step };
+        let accel = self.drive.max_acceleration_mps2;
+        if self.drive_waits && self.sliding {
+            self.trunk_velocity = Vector2::zeros();
+        } else if accel.is_infinite() {
+            self.trunk_xy += if step.norm() > max_step && step.norm() > 0.0 { step * (max_step / step.norm()) } else { step };
+        } else if dt > 0.0 {
+            // Speed toward the goal at most the set speed and what still stops at the goal
+            // (`sqrt(2 a d)`), reached by a velocity change of at most `a dt`.
+            let d = step.norm();
+            let wanted = if d > 1e-12 { step * (self.drive.max_speed_mps.min((2.0 * accel * d).sqrt()).min(d / dt) / d) } else { Vector2::zeros() };
+            let change = wanted - self.trunk_velocity;
+            let max_change = accel * dt;
+            self.trunk_velocity += if change.norm() > max_change { change * (max_change / change.norm()) } else { change };
+            let moved = self.trunk_velocity * dt;
+            if moved.norm() >= d {
+                self.trunk_xy = goal_xy;
+                self.trunk_velocity = Vector2::zeros();
+            } else {
+                self.trunk_xy += moved;
+            }
+        }
         let dyaw = goal_yaw - self.trunk_yaw;
         let max_dyaw = self.drive.max_yaw_rate_rad_s * dt;
         self.trunk_yaw += dyaw.clamp(-max_dyaw, max_dyaw);
@@ -422,6 +469,57 @@ mod tests {
         let heading = Vector2::new(plan.stance_yaw.cos(), plan.stance_yaw.sin());
         let ahead = Vector2::new(0.0, 3.0) - plan.stance_xy;
         assert!((ahead - heading * 0.75).norm() < 1e-9, "{ahead:?} {heading:?}");
+    }
+
+    #[test]
+    fn with_the_turn_wait_the_drive_reference_holds_still_while_the_wheels_slide_then_speeds_up_at_the_acceleration_limit() {
+        // A target 3 m to the side pointing that way: a quarter turn, then 2.25 m of drive. The
+        // trunk's heading stays at the start and the wheels slide (a turn that lags) until
+        // t = 6 s; then the heading has come round and they roll.
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let run = |p: &mut Planner| {
+            let (dt, speed, eps_0): (f64, f64, f64) = (0.002, 0.5, 6.0);
+            let mut trace = Vec::new();
+            let mut t = 0.0;
+            while t < 16.0 {
+                let eps = (eps_0 - speed * t).max(0.0);
+                let yaw = if t < 6.0 { 0.0 } else { quarter };
+                let base = SE3::new(wqm_models::spatial::exp3(&Vector3::new(0.0, 0.0, yaw)), Vector3::zeros());
+                p.set_sliding(t < 6.0);
+                let r = p.update(t, &base, &rotated(0.0, 3.0, quarter, eps), Some(0.0));
+                trace.push((t, r));
+                t += dt;
+            }
+            trace
+        };
+        let plain = run(&mut planner());
+        let waiting = run(&mut planner().with_turn_wait());
+        let at = |trace: &[(f64, References)], t: f64| trace.iter().find(|(ti, _)| *ti >= t).unwrap().1;
+        // Without the wait the reference runs on along the stance line (only its part along
+        // the lagging heading, +x, is asked of the trunk: nothing here), so that once the
+        // heading comes round the trunk is asked to be most of a metre ahead at once.
+        assert!(at(&plain, 5.9).trunk_xy.norm() < 1e-9, "{:?}", at(&plain, 5.9).trunk_xy);
+        assert!(at(&plain, 6.01).trunk_xy.y > 0.8, "{:?}", at(&plain, 6.01).trunk_xy);
+        // With it the reference holds the start while the wheels slide, then speeds up at the
+        // acceleration limit (1 m/s^2) to the speed limit (0.8 m/s, after 0.8 s and 0.32 m),
+        // slows down to stop at the stance, and never passes it.
+        assert!(at(&waiting, 5.9).trunk_xy.norm() < 1e-9, "{:?}", at(&waiting, 5.9).trunk_xy);
+        let r = at(&waiting, 7.0);
+        assert!((r.trunk_xy.y - (0.32 + 0.8 * 0.2)).abs() < 0.01 && r.trunk_xy.x.abs() < 1e-9, "{:?}", r.trunk_xy);
+        assert!((r.trunk_velocity_xy - Vector2::new(0.0, 0.8)).norm() < 1e-6, "{:?}", r.trunk_velocity_xy);
+        assert!((at(&waiting, 15.9).trunk_xy - Vector2::new(0.0, 2.25)).norm() < 1e-9);
+        let dt = 0.002;
+        for w in waiting.windows(3) {
+            let (v0, v1) = ((w[1].1.trunk_xy - w[0].1.trunk_xy) / dt, (w[2].1.trunk_xy - w[1].1.trunk_xy) / dt);
+            // (The tick that arrives takes what is left, a few cm/s below the last speed.)
+            let arrives = (w[2].1.trunk_xy - Vector2::new(0.0, 2.25)).norm() < 1e-12;
+            assert!(v1.norm() <= 0.8 + 1e-9 && (arrives && v0.norm() < 0.05 || (v1 - v0).norm() <= 1.0 * dt + 1e-9), "at {}: {v0:?} -> {v1:?}", w[2].0);
+            assert!(w[2].1.trunk_xy.y <= 2.25 + 1e-12);
+        }
+        // The yaw reference is not held: both turn alike.
+        for t in [1.0, 3.0, 5.0] {
+            assert_eq!(at(&plain, t).trunk_yaw, at(&waiting, t).trunk_yaw, "t = {t}");
+        }
     }
 
     #[test]

@@ -163,6 +163,12 @@ pub struct DriveSettings {
     pub replan_jump_m: f64,
     /// Largest speed of the trunk reference, m/s (default 0.8).
     pub max_speed_mps: f64,
+    /// Largest acceleration of the scheduled trunk position reference, m/s^2 (default 1.0;
+    /// `inf` in TOML: the reference's speed may jump, as before). The schedule's own profile
+    /// asks for less (at most about 0.9 m/s^2 on `loco_mani`'s drives); the limit smooths the
+    /// reference where it would start at full speed, after the drive waited for its turn
+    /// (`skid.drive_waits`), and makes it slow down so that it stops at the schedule's point.
+    pub max_acceleration_mps2: f64,
     /// Largest yaw rate of the trunk reference, rad/s (default 0.8).
     pub max_yaw_rate_rad_s: f64,
     /// Horizontal position error clip, m (default 0.3).
@@ -236,6 +242,7 @@ impl Default for DriveSettings {
             stance_heading: StanceHeading::Target,
             replan_jump_m: 0.25,
             max_speed_mps: 0.8,
+            max_acceleration_mps2: 1.0,
             max_yaw_rate_rad_s: 0.8,
             max_error_m: 0.3,
             max_yaw_error_rad: 0.5,
@@ -506,6 +513,15 @@ pub struct SkidSettings {
     /// defaults against neither in the policies' README ("The turn's entry off the trunk's
     /// velocity reference").
     pub max_entry_velocity_error_mps: f64,
+    /// The scheduled drive waits for the turn (default true; false: the schedule runs on
+    /// through it, as before): while the wheels slide, the trunk position reference holds
+    /// still, and after the turn it moves on toward the schedule's point at up to
+    /// `drive.max_speed_mps`. A turn that lags its schedule otherwise leaves the reference up
+    /// to a metre ahead on the stance line, and once the heading comes round the trunk sprints
+    /// after it (0.7-1.5 m/s; the drive task is off while sliding) and re-enters the turn
+    /// overshooting. Measured on `loco_mani` in the policies' README ("The drive that waits
+    /// for the turn").
+    pub drive_waits: bool,
 }
 
 impl SkidSettings {
@@ -535,6 +551,7 @@ impl Default for SkidSettings {
             min_slip_speed_mps: 0.05,
             max_entry_speed_mps: 0.6,
             max_entry_velocity_error_mps: 0.25,
+            drive_waits: true,
         }
     }
 }
@@ -846,6 +863,10 @@ impl WbcSettings {
                 return Err(format!("{name} = {value}: expected a finite value > 0"));
             }
         }
+        let a = self.drive.max_acceleration_mps2;
+        if a.is_nan() || a <= 0.0 {
+            return Err(format!("drive.max_acceleration_mps2 = {a}: expected an acceleration > 0 (inf: no limit), m/s^2"));
+        }
         for (name, v) in [
             ("skid.max_entry_speed_mps", self.skid.max_entry_speed_mps),
             ("skid.max_entry_velocity_error_mps", self.skid.max_entry_velocity_error_mps),
@@ -970,6 +991,12 @@ mod tests {
         }
         let off = WbcSettings::from_toml_str("[skid]\nmax_entry_speed_mps = inf\nmax_entry_velocity_error_mps = inf\n", "x").unwrap();
         assert_eq!((off.skid.max_entry_speed_mps, off.skid.max_entry_velocity_error_mps), (f64::INFINITY, f64::INFINITY));
+        for bad in ["0.0", "-1.0", "nan"] {
+            let err = WbcSettings::from_toml_str(&format!("[drive]\nmax_acceleration_mps2 = {bad}\n"), "x").unwrap_err().to_string();
+            assert!(err.contains("drive.max_acceleration_mps2") && err.contains("> 0"), "{bad}: {err}");
+        }
+        let before = WbcSettings::from_toml_str("[drive]\nmax_acceleration_mps2 = inf\n[skid]\ndrive_waits = false\n", "x").unwrap();
+        assert_eq!((before.drive.max_acceleration_mps2, before.skid.drive_waits), (f64::INFINITY, false));
     }
 
     #[test]
