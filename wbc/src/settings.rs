@@ -516,11 +516,13 @@ pub struct SkidSettings {
     /// The scheduled drive waits for the turn (default true; false: the schedule runs on
     /// through it, as before): while the wheels slide, the trunk position reference holds
     /// still, and after the turn it moves on toward the schedule's point at up to
-    /// `drive.max_speed_mps`. A turn that lags its schedule otherwise leaves the reference up
-    /// to a metre ahead on the stance line, and once the heading comes round the trunk sprints
-    /// after it (0.7-1.5 m/s; the drive task is off while sliding) and re-enters the turn
-    /// overshooting. Measured on `loco_mani` in the policies' README ("The drive that waits
-    /// for the turn").
+    /// `drive.max_speed_mps`, speeding up by at most `drive.max_acceleration_mps2` (without
+    /// that limit the wait costs `random_around` trials: the reference sets off at full speed
+    /// while the trunk still swings from its turn). A turn that lags its schedule otherwise
+    /// leaves the reference up to a metre ahead on the stance line, and once the heading
+    /// comes round the trunk sprints after it (0.7-1.5 m/s; the drive task is off while
+    /// sliding) and re-enters the turn overshooting. Measured on `loco_mani` in the policies'
+    /// README ("The drive that waits for the turn").
     pub drive_waits: bool,
 }
 
