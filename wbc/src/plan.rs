@@ -148,9 +148,9 @@ impl Planner {
     /// ([`Planner::set_sliding`]), the trunk position reference holds still instead of running
     /// on along the schedule; after the turn it moves on toward the schedule's point at up to
     /// `drive.max_speed_mps`, speeding up by at most `drive.max_acceleration_mps2`. A turn
-    /// that lags its schedule then no longer leaves the
-    /// reference up to a metre ahead, for the trunk to sprint after once its heading comes
-    /// round. The turn's yaw reference is not held.
+    /// that lags its schedule then no longer leaves the reference up to a metre ahead, for the
+    /// trunk to sprint after once its heading comes round. The turn's yaw reference is not
+    /// held.
     pub fn with_turn_wait(mut self) -> Self {
         self.drive_waits = true;
         self
