@@ -164,10 +164,13 @@ pub struct DriveSettings {
     /// Largest speed of the trunk reference, m/s (default 0.8).
     pub max_speed_mps: f64,
     /// Largest acceleration of the scheduled trunk position reference, m/s^2 (default 1.0;
-    /// `inf` in TOML: the reference's speed may jump, as before). The schedule's own profile
-    /// asks for less (at most about 0.9 m/s^2 on `loco_mani`'s drives); the limit smooths the
-    /// reference where it would start at full speed, after the drive waited for its turn
+    /// `inf` in TOML: the reference's speed may jump, as before). It smooths the reference
+    /// where it would start at full speed, after the drive waited for its turn
     /// (`skid.drive_waits`), and makes it slow down so that it stops at the schedule's point.
+    /// The schedule's own smoothstep peaks at `6 L / T^2` for a drive of `L` in `T`: below the
+    /// limit on long drives (4.25 m in 6.1 s: 0.69 m/s^2), above it on short quick ones
+    /// (1.25 m in 1.3 s: 4.4 m/s^2, where the speed limit already held the reference), on
+    /// which the reference now lags the schedule.
     pub max_acceleration_mps2: f64,
     /// Largest yaw rate of the trunk reference, rad/s (default 0.8).
     pub max_yaw_rate_rad_s: f64,
