@@ -476,20 +476,44 @@ pub struct SkidSettings {
     /// Largest yaw-rate reference, rad/s (default 0.6).
     pub max_yaw_rate_rad_s: f64,
     /// Rim overspeed per yaw-rate error, m/s per rad/s (default 0.25). Each wheel's speed
-    /// reference is the rim speed at which its Coulomb friction has no yaw moment at the
-    /// wheels' measured turn rate (the slip along the wheel's lever about the wheels'
-    /// centroid), plus
-    /// this gain times `yaw_rate_ref - yaw_rate` along its heading: the friction of an
-    /// overspinning wheel tilts toward its heading and turns the trunk toward the reference.
+    /// reference is the rim speed at which its Coulomb friction has no yaw moment at a turn
+    /// rate between the wheels' measured one and the reference (`reference_rate_share`; the
+    /// slip along the wheel's lever about the wheels' centroid), plus this gain times
+    /// `yaw_rate_ref - yaw_rate` along its heading: the friction of an overspinning wheel
+    /// tilts toward its heading and turns the trunk toward the reference. The translation
+    /// hold (`translation_gain`) comes on top.
     pub overspeed_gain: f64,
+    /// Where the no-moment rim speed is taken between the wheels' measured turn rate (0) and
+    /// the yaw-rate reference (1) (default 0.5; 0 before). At the measured rate alone the
+    /// reference follows every swing of the wheels' turn, and only the overspeed opposes it.
+    pub reference_rate_share: f64,
+    /// Translation hold, m/s of rim speed per m/s of the trunk's horizontal velocity error
+    /// (default 5; 0: none, as before). Each wheel's speed reference adds this gain times
+    /// `(v_ref - v) . c`, `c` its rolling direction: a trunk that drifts along a wheel's
+    /// heading makes that wheel's slip, and so its friction, lean against the drift. While the
+    /// wheels slide, the friction sets the trunk's translation, and the drive task is off.
+    /// Before, only a stiff wheel-speed task held the trunk in place (`spin_gain` 20), and
+    /// that stiffness made the turn a limit cycle: the heading swung 20-25 degrees either side
+    /// of its mean at up to 3.5 rad/s, the legs' abduction by up to 0.57 rad. Measured with
+    /// the three new defaults together, against the old ones (seed 1, the first 40
+    /// `random_around` trials, the weighted controller; the yaw's travel beyond its net turn
+    /// in the first 8 s of the 24 trials turning more than 30 degrees): 100 degrees against
+    /// 315, at 78 W against 124 W. The softer wheel speeds alone let the trunk slide off:
+    /// 1.4 m in one trial, and `loco_mani` fell in more than half its cycles. Full figures in
+    /// the policies' README ("The sliding turn without its limit cycle").
+    pub translation_gain: f64,
     /// Largest wheel speed reference, rad/s (default 8).
     pub max_wheel_speed_rad_s: f64,
-    /// Wheel speed tracking gain, 1/s (default 20).
+    /// Wheel speed tracking gain, 1/s (default 5; 20 before `translation_gain`). On the
+    /// wheel's inertia (0.0093 kg m^2) this is 0.05 N m s/rad, against sliding friction
+    /// torques of about 9 N m: the wheel's speed follows the ground's friction within a few
+    /// physics steps, and the task's torque tilts that friction.
     pub spin_gain: f64,
     /// Weight of the wheel speed task in the weighted QP (default 1).
     pub spin_weight: f64,
     /// Below this slip speed the friction direction blends into the one the turn asks for,
-    /// m/s (default 0.05).
+    /// m/s (default 0.3; 0.05 before `translation_gain`). The measured slip's direction turns
+    /// fastest where the slip is slow.
     pub min_slip_speed_mps: f64,
     /// Sliding starts only while the base's horizontal speed is at most this, m/s (default
     /// 0.6; `inf` in TOML: at any speed). Once sliding, the speed does not end it. A turn entered at
@@ -550,10 +574,12 @@ impl Default for SkidSettings {
             yaw_rate_gain: 1.5,
             max_yaw_rate_rad_s: 0.6,
             overspeed_gain: 0.25,
+            reference_rate_share: 0.5,
+            translation_gain: 5.0,
             max_wheel_speed_rad_s: 8.0,
-            spin_gain: 20.0,
+            spin_gain: 5.0,
             spin_weight: 1.0,
-            min_slip_speed_mps: 0.05,
+            min_slip_speed_mps: 0.3,
             max_entry_speed_mps: 0.6,
             max_entry_velocity_error_mps: 0.25,
             drive_waits: true,
@@ -898,8 +924,16 @@ impl WbcSettings {
         if !(0.0..=1.0).contains(&self.skid.min_phase_d) {
             return Err(format!("skid.min_phase_d = {}: expected a value in [0, 1]", self.skid.min_phase_d));
         }
-        if !(self.skid.spin_weight.is_finite() && self.skid.spin_weight >= 0.0) {
-            return Err(format!("skid.spin_weight = {}: expected a finite value >= 0", self.skid.spin_weight));
+        for (name, v) in [("skid.spin_weight", self.skid.spin_weight), ("skid.translation_gain", self.skid.translation_gain)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} = {v}: expected a finite value >= 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.skid.reference_rate_share) {
+            return Err(format!(
+                "skid.reference_rate_share = {}: expected a share in [0, 1] (0: the measured turn rate, 1: the reference)",
+                self.skid.reference_rate_share
+            ));
         }
         if self.contact.normal_force_max_n <= self.contact.normal_force_min_n {
             return Err(format!(
@@ -1002,6 +1036,15 @@ mod tests {
         }
         let before = WbcSettings::from_toml_str("[drive]\nmax_acceleration_mps2 = inf\n[skid]\ndrive_waits = false\n", "x").unwrap();
         assert_eq!((before.drive.max_acceleration_mps2, before.skid.drive_waits), (f64::INFINITY, false));
+        for (key, bad, expected) in [
+            ("translation_gain", "-1.0", ">= 0"),
+            ("translation_gain", "nan", ">= 0"),
+            ("reference_rate_share", "1.5", "[0, 1]"),
+            ("reference_rate_share", "nan", "[0, 1]"),
+        ] {
+            let err = WbcSettings::from_toml_str(&format!("[skid]\n{key} = {bad}\n"), "x").unwrap_err().to_string();
+            assert!(err.contains(&format!("skid.{key}")) && err.contains(expected), "{key} = {bad}: {err}");
+        }
     }
 
     #[test]

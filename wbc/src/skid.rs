@@ -102,6 +102,8 @@ impl Skid {
             }
         }
         let rate_now = if spread > 1e-9 { moment / spread } else { base.twist[5] };
+        let rate_rim = rate_now + s.reference_rate_share * (self.yaw_rate_ref - rate_now);
+        let velocity_error = refs.trunk_velocity_xy - velocity;
         let z = Vector3::z();
         for (i, c) in tick.contacts.iter().enumerate() {
             self.slides[i] = c.active;
@@ -122,10 +124,14 @@ impl Skid {
             let per_rate = Vector2::new(-arm.y, arm.x);
             let along = per_rate.dot(&roll);
             let along = if along.abs() < MIN_LEVER_M { MIN_LEVER_M.copysign(along) } else { along };
-            // Rim speed that leaves the wheel's friction without yaw moment at the current rate
-            // (its slip, and so its friction, along the lever arm), plus an overspeed in the
-            // direction of the rate error.
-            let rim = per_rate.norm_squared() / along * rate_now + along.signum() * s.overspeed_gain * (self.yaw_rate_ref - rate_now);
+            // Rim speed that leaves the wheel's friction without yaw moment at a rate between the
+            // measured one and the reference (its slip, and so its friction, along the lever
+            // arm), plus an overspeed in the direction of the rate error, plus the translation
+            // hold: less rim speed along a drift leans the wheel's slip, and its friction,
+            // against it.
+            let rim = per_rate.norm_squared() / along * rate_rim
+                + along.signum() * s.overspeed_gain * (self.yaw_rate_ref - rate_now)
+                + s.translation_gain * velocity_error.dot(&roll);
             let w = (rim / radius).clamp(-s.max_wheel_speed_rad_s, s.max_wheel_speed_rad_s);
             self.wheel_speed_ref[i] = w;
             let turn = per_rate * rate_now;
@@ -191,7 +197,8 @@ mod tests {
     #[test]
     fn the_yaw_rate_reference_and_the_wheel_speeds_follow_the_turn_and_their_limits() {
         let (robot, tick, mut refs) = setup();
-        let s = SkidSettings::default();
+        // The no-moment speed at the measured rate alone (zero at rest): the overspeed is all.
+        let s = SkidSettings { reference_rate_share: 0.0, ..SkidSettings::default() };
         let mut skid = Skid::new(4);
         skid.update(&robot, &s, &tick, &refs, Some(&plan(1.0)));
         assert!((skid.yaw_rate_ref - s.yaw_rate_gain * 0.4).abs() < 1e-9);
@@ -217,12 +224,72 @@ mod tests {
 
     /// The tick data of the stand pose with the base moving at `speed` m/s along x.
     fn moving_tick(robot: &Robot, speed: f64) -> TickData {
+        turning_tick(robot, speed, 0.0)
+    }
+
+    /// ... and turning at `yaw_rate` rad/s, the joints still (a rigid motion).
+    fn turning_tick(robot: &Robot, speed: f64, yaw_rate: f64) -> TickData {
         let q = robot.pose_q("stand").unwrap();
         let mut v = nalgebra::DVector::zeros(robot.model.nv());
         v[0] = speed;
+        v[5] = yaw_rate;
         let mut tick = TickData::new(robot).unwrap();
         tick.update(robot, &q, &v, &[true; 4]).unwrap();
         tick
+    }
+
+    #[test]
+    fn the_no_moment_speed_moves_from_the_measured_rate_to_the_reference_with_its_share() {
+        let (robot, still, mut refs) = setup();
+        let turn = plan(1.0);
+        let speeds = |share: f64, tick: &TickData, refs: &References| {
+            let s = SkidSettings { reference_rate_share: share, translation_gain: 0.0, ..SkidSettings::default() };
+            let mut skid = Skid::new(4);
+            skid.update(&robot, &s, tick, refs, Some(&turn));
+            assert!(skid.sliding);
+            skid.wheel_speed_ref.clone()
+        };
+        // At rest with a reference of 0.6 rad/s (clipped): the share moves each wheel's speed
+        // linearly, and the reference's no-moment speed is not the rest's.
+        let (w0, w5, w1) = (speeds(0.0, &still, &refs), speeds(0.5, &still, &refs), speeds(1.0, &still, &refs));
+        for i in 0..4 {
+            assert!((w5[i] - 0.5 * (w0[i] + w1[i])).abs() < 1e-12, "wheel {i}: {} {} {}", w0[i], w5[i], w1[i]);
+            assert!((w1[i] - w0[i]).abs() > 0.1, "wheel {i}: {} against {}", w1[i], w0[i]);
+        }
+        // Turning rigidly at the reference's rate: the measured rate and the reference agree,
+        // and so do the speeds at every share.
+        refs.trunk_yaw = 0.0;
+        refs.trunk_yaw_rate = 0.3;
+        let turning = turning_tick(&robot, 0.0, 0.3);
+        let (w0, w1) = (speeds(0.0, &turning, &refs), speeds(1.0, &turning, &refs));
+        for i in 0..4 {
+            assert!((w1[i] - w0[i]).abs() < 1e-9, "wheel {i}: {} against {}", w1[i], w0[i]);
+        }
+    }
+
+    #[test]
+    fn the_translation_hold_slows_the_rims_along_a_drift() {
+        let (robot, _, refs) = setup();
+        // The trunk drifts forward at 0.2 m/s against a standing reference.
+        let drifting = moving_tick(&robot, 0.2);
+        let turn = plan(1.0);
+        let speeds = |gain: f64| {
+            let s = SkidSettings { translation_gain: gain, ..SkidSettings::default() };
+            let mut skid = Skid::new(4);
+            skid.update(&robot, &s, &drifting, &refs, Some(&turn));
+            assert!(skid.sliding);
+            skid.wheel_speed_ref.clone()
+        };
+        let (free, held) = (speeds(0.0), speeds(2.0));
+        for (i, c) in drifting.contacts.iter().enumerate() {
+            let axis = c.wheel.world_from_frame.rotation * robot.model.joints()[robot.ids.wheel[i]].axis;
+            let roll = axis.cross(&Vector3::z()).normalize();
+            // Each rim's speed along x drops by the gain times the drift, 2 x 0.2 = 0.4 m/s
+            // (within the speed limit).
+            assert!(held[i].abs() < SkidSettings::default().max_wheel_speed_rad_s, "wheel {i}: {}", held[i]);
+            let rim_change_x = (held[i] - free[i]) * robot.spec.wheel_radius_m * roll.x;
+            assert!((rim_change_x + 0.4).abs() < 1e-6, "wheel {i}: the rim's speed along x changed by {rim_change_x} m/s");
+        }
     }
 
     #[test]
