@@ -494,8 +494,9 @@ pub struct SkidSettings {
     /// wheels slide, the friction sets the trunk's translation, and the drive task is off.
     /// Before, only a stiff wheel-speed task held the trunk in place (`spin_gain` 20), and
     /// that stiffness made the turn a limit cycle: the heading swung 20-25 degrees either side
-    /// of its mean at up to 3.5 rad/s, the legs' abduction by up to 0.57 rad. Measured with
-    /// the three new defaults together, against the old ones (seed 1, the first 40
+    /// of its mean at up to 3.7 rad/s, the legs' abduction by up to 0.57 rad. Measured with
+    /// the four new values together (this, `reference_rate_share`, `spin_gain`,
+    /// `min_slip_speed_mps`), against the old ones (seed 1, the first 40
     /// `random_around` trials, the weighted controller; the yaw's travel beyond its net turn
     /// in the first 8 s of the 24 trials turning more than 30 degrees): 100 degrees against
     /// 315, at 78 W against 124 W. The softer wheel speeds alone let the trunk slide off:
