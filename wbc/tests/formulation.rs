@@ -335,6 +335,13 @@ fn check_sliding_physics(mode: Mode, turns: HierarchyTurns) {
     let mut s = WbcSettings::default();
     s.skid.hierarchical = true;
     s.skid.hierarchy_turns = turns;
+    // The test state's slips (0.13 m/s and more) are below the default blending speed (0.3):
+    // lower it, so that the friction is the measured slip's alone. The state's base velocity
+    // (up to 0.2 m/s per axis) would make the translation hold's common rim speed outweigh
+    // the turn's spin against each other, which this test checks: hold off (the hold has its
+    // own test in `skid.rs`).
+    s.skid.min_slip_speed_mps = 0.05;
+    s.skid.translation_gain = 0.0;
     let (robot, ctrl, tau, q, v) = half_turn_tick(mode, s.clone());
     assert!(ctrl.status().skidding, "{mode:?}: a turn of half a revolution must slide the wheels");
     let layout = *ctrl.layout();
